@@ -1,0 +1,1 @@
+"""GREFIT: Gesture REcognition based on FInger Tips, from stereo video."""

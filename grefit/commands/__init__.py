@@ -1,0 +1,1 @@
+"""Subcommands of the ``grefit`` CLI, one module each."""

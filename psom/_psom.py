@@ -1,0 +1,496 @@
+"""The Parameterized Self-Organizing Map and its Local variant."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._basis import barycentric_weights, lagrange_basis, tensor_basis
+from ._nodes import grid_points, validate_axes
+from ._search import CompletionResult, Schedule, levenberg_marquardt
+
+__all__ = ["PSOM", "LocalPSOM"]
+
+
+class PSOM:
+    """A continuous associative memory through a grid of reference vectors.
+
+    The manifold ``w(s) = sum_a H_a(s) w_a`` passes through every reference
+    vector ``w_a``; ``H_a`` is the product of 1-D Lagrange polynomials over the
+    node coordinates of each axis.  Which components of ``x`` are inputs is
+    chosen per query by the weights ``p`` of :meth:`complete`, so one network
+    maps forward, backward, or any mix.
+
+    Parameters
+    ----------
+    axes : sequence of m (n_i,) float arrays
+        Node coordinates per axis, strictly increasing (equidistant, Chebyshev
+        zeros, or anything else; see :func:`psom.chebyshev_nodes`).
+    weights : (n_1, ..., n_m, d) float array
+        The reference vectors (training samples) at the grid nodes.
+    margin : float, default 0.1
+        The search box in ``S``: each axis' node range widened by this
+        fraction of its span on both sides.
+
+    Attributes
+    ----------
+    m : int, manifold dimension
+    d : int, embedding dimension
+    axes : tuple of m arrays
+    weights : (n_1, ..., n_m, d) array
+    shape : tuple, ``(n_1, ..., n_m)``
+    """
+
+    def __init__(self, axes, weights, margin=0.1):
+        self.axes = validate_axes(axes)
+        self.weights = _validate_weights(weights, self.axes)
+        self.margin = _validate_margin(margin)
+        self._prepare()
+
+    # -- construction -----------------------------------------------------
+
+    @classmethod
+    def from_function(cls, axes, func, **kwargs):
+        """Build the network by sampling ``func`` at the grid nodes.
+
+        Parameters
+        ----------
+        axes : sequence of m (n_i,) arrays
+        func : callable ``(N, m) -> (N, d)``
+            Evaluated once on all node positions (C order).
+        **kwargs : passed to the constructor (``margin``, ``window``).
+        """
+        axes = validate_axes(axes)
+        pts = grid_points(axes)
+        shape = pts.shape[:-1]
+        vals = np.asarray(func(pts.reshape(-1, len(axes))), dtype=float)
+        if vals.ndim != 2 or vals.shape[0] != pts[..., 0].size:
+            raise ValueError(f"func must return an (N, d) array for N={pts[..., 0].size} node positions, got shape {vals.shape}")
+        return cls(axes, vals.reshape(shape + (vals.shape[1],)), **kwargs)
+
+    def _prepare(self):
+        self.m = len(self.axes)
+        self.d = self.weights.shape[-1]
+        self.shape = self.weights.shape[:-1]
+        self._W = self.weights.reshape(-1, self.d)
+        self._bw = [barycentric_weights(a) for a in self.axes]
+        self._node_s = grid_points(self.axes).reshape(-1, self.m)
+        self._node_idx = np.stack(np.unravel_index(np.arange(self._W.shape[0]), self.shape), axis=-1)
+        self._a_lo = np.array([a[0] for a in self.axes])
+        self._a_hi = np.array([a[-1] for a in self.axes])
+        self._var = self._W.var(axis=0)
+        self._trees = {}
+
+    @property
+    def box(self):
+        """(lo, hi) : the search box in ``S``, each (m,)."""
+        span = self._a_hi - self._a_lo
+        return self._a_lo - self.margin * span, self._a_hi + self.margin * span
+
+    # -- evaluation -------------------------------------------------------
+
+    def manifold(self, s):
+        """The manifold point ``w(s)``.
+
+        Parameters
+        ----------
+        s : (m,) or (B, m) float
+
+        Returns
+        -------
+        w : (d,) or (B, d) float
+        """
+        s2, single = self._as_batch(s, self.m, "s")
+        H = self._basis(s2, derivative=False)
+        w = H @ self._W
+        return w[0] if single else w
+
+    __call__ = manifold
+
+    def jacobian(self, s):
+        """The Jacobian ``dw/ds``.
+
+        Parameters
+        ----------
+        s : (m,) or (B, m) float
+
+        Returns
+        -------
+        J : (d, m) or (B, d, m) float
+        """
+        s2, single = self._as_batch(s, self.m, "s")
+        _, dH = self._basis(s2)
+        J = np.swapaxes(dH @ self._W, 1, 2)
+        return J[0] if single else J
+
+    def basis(self, s):
+        """The basis functions ``H_a(s)`` of all N nodes (C order), (N,) or (B, N)."""
+        s2, single = self._as_batch(s, self.m, "s")
+        H = self._basis(s2, derivative=False)
+        return H[0] if single else H
+
+    def _basis(self, s, derivative=True):
+        per_axis = [lagrange_basis(self.axes[i], s[:, i], self._bw[i], derivative=derivative) for i in range(self.m)]
+        if not derivative:
+            per_axis = [(l, None) for l in per_axis]
+        return tensor_basis(per_axis, derivative=derivative)
+
+    def _evaluate(self, s, idx):
+        H, dH = self._basis(s)
+        return H @ self._W, dH @ self._W
+
+    # -- associative completion ------------------------------------------
+
+    def complete(self, x, p, s0=None, *, max_iter=50, max_restarts=4, tol=1e-10, restart_cost=1e-8, margin=None):
+        """Associative completion: the best match ``s*`` of ``x`` under ``p``.
+
+        Parameters
+        ----------
+        x : (d,) or (B, d) float
+            Queries; components with ``p_k = 0`` are outputs and may be NaN.
+        p : (d,) or (B, d) float >= 0, or :class:`Schedule`
+            Component weights of the cost ``sum_k p_k (x_k - w_k(s))^2``;
+            a :class:`Schedule` changes them over the iterations.
+        s0 : (m,) or (B, m) float, optional
+            Warm start (the previous frame, the current pose), tried first.
+        max_iter : int
+            Levenberg-Marquardt iterations per trial.
+        max_restarts : int
+            Further trials from the distance-ranked nodes while the cost stays
+            above ``restart_cost``.
+        tol : float
+            Relative tolerance on the step (fraction of the box) and the cost.
+        restart_cost : float
+            Restart threshold as a fraction of the spread of the input
+            components (``sum_k p_k var_k`` over the nodes).
+        margin : float, optional
+            Overrides the network's search-box margin for this call.
+
+        Returns
+        -------
+        CompletionResult
+        """
+        x2, P, schedule, single = self._check_query(x, p)
+        B = x2.shape[0]
+        if s0 is not None:
+            s0 = self._as_batch(s0, self.m, "s0")[0]
+            if s0.shape[0] not in (1, B):
+                raise ValueError(f"s0 must have shape ({self.m},) or ({B}, {self.m}), got {s0.shape}")
+            s0 = np.broadcast_to(s0, (B, self.m))
+        for name, v in (("max_iter", max_iter), ("max_restarts", max_restarts)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        margin = self.margin if margin is None else _validate_margin(margin)
+        span = self._a_hi - self._a_lo
+        lo, hi = self._a_lo - margin * span, self._a_hi + margin * span
+
+        if schedule is None:
+            weights = lambda t: P  # noqa: E731
+            steps_fixed = 0
+            p_first = p_final = P
+        else:
+            table = schedule
+            steps_fixed = table.shape[0] - 1
+            weights = lambda t: np.broadcast_to(table[min(t, steps_fixed)], (B, self.d))  # noqa: E731
+            p_first, p_final = weights(0), weights(steps_fixed)
+        scale = np.einsum("bd,d->b", p_final, self._var) + 1e-300
+        threshold = restart_cost * scale
+        atol = (tol ** 2) * scale
+
+        n_trials_max = max_restarts + 1
+        n_nodes = n_trials_max - (1 if s0 is not None else 0)
+        ranked = self._rank_nodes(x2, p_first, max(n_nodes, 1))
+
+        best_s = np.zeros((B, self.m))
+        best_cost = np.full(B, np.inf)
+        best_conv = np.zeros(B, bool)
+        n_iter = np.zeros(B, int)
+        n_trials = np.zeros(B, int)
+        todo = np.arange(B)
+        for trial in range(n_trials_max):
+            if todo.size == 0:
+                break
+            if s0 is not None and trial == 0:
+                start = np.clip(s0[todo], lo, hi)
+            else:
+                k = trial - (1 if s0 is not None else 0)
+                if k >= ranked.shape[1]:
+                    break
+                start = self._node_start(ranked[todo, k])
+            sub_w = (lambda t, _t=todo: weights(t)[_t]) if schedule is not None else (lambda t, _P=P[todo]: _P)
+            s, cost, conv, nit = self._search(x2[todo], sub_w, start, lo, hi, max_iter, tol, steps_fixed, atol[todo])
+            n_iter[todo] += nit
+            n_trials[todo] += 1
+            better = cost < best_cost[todo]
+            bi = todo[better]
+            best_s[bi], best_cost[bi], best_conv[bi] = s[better], cost[better], conv[better]
+            todo = todo[best_cost[todo] > threshold[todo]]
+
+        eps = 1e-9 * span
+        outside = np.any((best_s < self._a_lo - eps) | (best_s > self._a_hi + eps), axis=1)
+        res = CompletionResult(self._manifold_for(best_s), best_s, best_cost, best_conv, outside, n_iter, n_trials)
+        return res._squeeze() if single else res
+
+    def _search(self, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol):
+        return levenberg_marquardt(self._evaluate, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol)
+
+    def _manifold_for(self, s):
+        return self._basis(s, derivative=False) @ self._W
+
+    def _rank_nodes(self, x, P, k):
+        """Indices (B, k) of the k nodes closest to ``x`` under ``P``, best first."""
+        N = self._W.shape[0]
+        k = min(k, N)
+        uniform = np.all(P == P[0])
+        if uniform and N > 512:
+            # a k-d tree over the weighted input components: O(log N) per query
+            p = P[0]
+            key = p.tobytes()
+            tree = self._trees.get(key)
+            cols = np.flatnonzero(p > 0)
+            if tree is None:
+                if len(self._trees) > 8:
+                    self._trees.clear()
+                tree = self._trees[key] = cKDTree(self._W[:, cols] * np.sqrt(p[cols]))
+            _, idx = tree.query(x[:, cols] * np.sqrt(p[cols]), k=k)
+            return idx.reshape(x.shape[0], k)
+        D = (P @ (self._W ** 2).T) - 2.0 * ((x * P) @ self._W.T)
+        if k < N:
+            part = np.argpartition(D, k - 1, axis=1)[:, :k]
+        else:
+            part = np.broadcast_to(np.arange(N), D.shape)
+        order = np.argsort(np.take_along_axis(D, part, axis=1), axis=1)
+        return np.take_along_axis(part, order, axis=1)
+
+    def _node_start(self, flat):
+        """Start positions at nodes; border nodes shifted inwards by 1/3 interval."""
+        idx = self._node_idx[flat]
+        s = self._node_s[flat].copy()
+        for i, a in enumerate(self.axes):
+            first = idx[:, i] == 0
+            last = idx[:, i] == len(a) - 1
+            s[first, i] += (a[1] - a[0]) / 3.0
+            s[last, i] -= (a[-1] - a[-2]) / 3.0
+        return s
+
+    # -- learning ----------------------------------------------------------
+
+    def learn(self, x, epsilon=0.1, p=None):
+        """Online refinement ``w_a += epsilon * H_a(s*) (x - w(s*))``.
+
+        Parameters
+        ----------
+        x : (d,) or (B, d) float
+            Complete training samples, applied one after the other.
+        epsilon : float in (0, 1]
+            Learning rate.
+        p : (d,) float, optional
+            Weights of the best-match search (default: all components).
+
+        Returns
+        -------
+        self
+        """
+        x2, single = self._as_batch(x, self.d, "x")
+        if not np.all(np.isfinite(x2)):
+            raise ValueError("x must be finite: learning needs complete samples")
+        epsilon = float(epsilon)
+        if not 0 < epsilon <= 1:
+            raise ValueError(f"epsilon must lie in (0, 1], got {epsilon}")
+        p = np.ones(self.d) if p is None else p
+        W = self.weights.reshape(-1, self.d).copy()
+        for xi in x2:
+            res = self.complete(xi, p)
+            H = self.basis(res.s)
+            W += epsilon * H[:, None] * (xi - H @ W)[None, :]
+            self.weights = W.reshape(self.weights.shape)
+            self._prepare()
+        return self
+
+    # -- persistence -------------------------------------------------------
+
+    def save(self, path):
+        """Write the network to ``path`` (.npz; layout in :mod:`psom._io`)."""
+        from ._io import save
+
+        save(self, path)
+
+    # -- validation helpers ----------------------------------------------
+
+    @staticmethod
+    def _as_batch(v, n, name):
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must be an array of numbers") from None
+        if a.ndim == 1 and a.shape[0] == n:
+            return a[None, :], True
+        if a.ndim == 2 and a.shape[1] == n:
+            return a, False
+        raise ValueError(f"{name} must have shape ({n},) or (B, {n}), got {a.shape}")
+
+    def _check_query(self, x, p):
+        x2, single = self._as_batch(x, self.d, "x")
+        B = x2.shape[0]
+        if isinstance(p, Schedule):
+            table = p.validated(self.d)
+            active = np.any(table > 0, axis=0)
+            schedule, P = table, None
+            pmask = np.broadcast_to(active, x2.shape)
+        else:
+            try:
+                P = np.asarray(p, dtype=float)
+            except (TypeError, ValueError):
+                raise TypeError("p must be an array of weights or a psom.Schedule") from None
+            if P.ndim == 1:
+                if P.shape[0] != self.d:
+                    raise ValueError(f"p must have length d={self.d}, got {P.shape[0]}")
+                P = np.broadcast_to(P, (B, self.d))
+            elif P.shape != (B, self.d):
+                raise ValueError(f"p must have shape ({self.d},) or ({B}, {self.d}), got {P.shape}")
+            if not np.all(np.isfinite(P)) or np.any(P < 0):
+                raise ValueError("p must hold finite weights p_k >= 0")
+            if np.any(~np.any(P > 0, axis=1)):
+                raise ValueError("p must have at least one positive component (an input) per query")
+            schedule, pmask = None, P > 0
+        bad = ~np.isfinite(x2) & pmask
+        if np.any(bad):
+            k = int(np.argwhere(bad)[0][1])
+            raise ValueError(f"x holds NaN or inf in component {k}, whose weight p is > 0")
+        x2 = np.where(np.isfinite(x2), x2, 0.0)
+        return x2, P, schedule, single
+
+    def __repr__(self):
+        return f"{type(self).__name__}(shape={self.shape}, d={self.d})"
+
+
+class LocalPSOM(PSOM):
+    """A PSOM that recalls on a ``window`` sized sub-grid around the best match.
+
+    The discrete search runs over the whole grid; the continuous search uses
+    only the ``k x ... x k`` nodes around the best node, so the cost per query
+    does not grow with the grid.  After each search the window is placed anew
+    around ``s*`` and the search repeated while the window moves: odd windows
+    centre on the node nearest to ``s*``, even windows on the node interval
+    that holds ``s*`` (Walter 1997).
+
+    Parameters
+    ----------
+    axes, weights, margin : as for :class:`PSOM`
+    window : int >= 2
+        Nodes per axis of the sub-grid (at most the grid's size per axis).
+    max_shifts : int
+        How often the window may move per trial.
+    """
+
+    def __init__(self, axes, weights, window=3, margin=0.1, max_shifts=4):
+        self.window = window
+        self.max_shifts = max_shifts
+        super().__init__(axes, weights, margin=margin)
+
+    def _prepare(self):
+        super()._prepare()
+        k = self.window
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 2:
+            raise ValueError(f"window must be an integer >= 2, got {k!r}")
+        if k > min(self.shape):
+            raise ValueError(f"window={k} exceeds the grid's {min(self.shape)} nodes on its smallest axis")
+        self.window = int(k)
+        # every window's local node coordinates and barycentric weights, per axis
+        self._win_nodes = [np.lib.stride_tricks.sliding_window_view(a, k) for a in self.axes]
+        self._win_bw = [barycentric_weights(wn) for wn in self._win_nodes]
+        strides = np.array([int(np.prod(self.shape[i + 1:])) for i in range(self.m)])
+        off = np.stack(np.unravel_index(np.arange(k ** self.m), (k,) * self.m), axis=-1)
+        self._strides = strides
+        self._win_offsets = off @ strides  # (k^m,) flat offsets inside a window
+
+    def _window_start(self, s):
+        """Window start indices (b, m) for positions ``s`` (b, m)."""
+        k = self.window
+        start = np.empty(s.shape, int)
+        for i, a in enumerate(self.axes):
+            if k % 2:
+                c = np.abs(s[:, i, None] - a[None, :]).argmin(axis=1)
+                st = c - (k - 1) // 2
+            else:
+                iv = np.clip(np.searchsorted(a, s[:, i], side="right") - 1, 0, len(a) - 2)
+                st = iv - (k // 2 - 1)
+            start[:, i] = np.clip(st, 0, len(a) - k)
+        return start
+
+    def _local(self, s, start, derivative=True):
+        per_axis = [lagrange_basis(self._win_nodes[i][start[:, i]], s[:, i], self._win_bw[i][start[:, i]], derivative)
+                    for i in range(self.m)]
+        if not derivative:
+            per_axis = [(l, None) for l in per_axis]
+        Wl = self._W[(start @ self._strides)[:, None] + self._win_offsets[None, :]]  # (b, k^m, d)
+        return tensor_basis(per_axis, derivative), Wl
+
+    def _search(self, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol):
+        B = x.shape[0]
+        s = start.copy()
+        win = self._window_start(s)
+        cost = np.zeros(B)
+        conv = np.zeros(B, bool)
+        n_iter = np.zeros(B, int)
+        todo = np.arange(B)
+        for _ in range(self.max_shifts + 1):
+            def evaluate(sv, idx, _todo=todo):
+                (H, dH), Wl = self._local(sv, win[_todo[idx]])
+                return np.matmul(H[:, None, :], Wl)[:, 0], np.matmul(dH, Wl)
+
+            sub_w = lambda t, _todo=todo: weights(t)[_todo]  # noqa: E731
+            st, c, cv, nit = levenberg_marquardt(evaluate, x[todo], sub_w, s[todo], lo, hi, max_iter, tol, steps_fixed, atol[todo])
+            s[todo], cost[todo], conv[todo] = st, c, cv
+            n_iter[todo] += nit
+            new = self._window_start(st)
+            moved = np.any(new != win[todo], axis=1)
+            win[todo] = new
+            todo = todo[moved]
+            if todo.size == 0:
+                break
+        return s, cost, conv, n_iter
+
+    def _manifold_for(self, s):
+        Hs, Wl = self._local(s, self._window_start(s), derivative=False)
+        return np.matmul(Hs[:, None, :], Wl)[:, 0]
+
+    def manifold(self, s):
+        """The local manifold point: the window around ``s`` interpolates."""
+        s2, single = self._as_batch(s, self.m, "s")
+        w = self._manifold_for(s2)
+        return w[0] if single else w
+
+    __call__ = manifold
+
+    def jacobian(self, s):
+        """The Jacobian of the local manifold around ``s``, (d, m) or (B, d, m)."""
+        s2, single = self._as_batch(s, self.m, "s")
+        (_, dH), Wl = self._local(s2, self._window_start(s2))
+        J = np.swapaxes(np.matmul(dH, Wl), 1, 2)
+        return J[0] if single else J
+
+
+def _validate_weights(weights, axes):
+    try:
+        W = np.asarray(weights, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError("weights must be an array of numbers") from None
+    shape = tuple(len(a) for a in axes)
+    if W.ndim != len(axes) + 1 or W.shape[:-1] != shape:
+        raise ValueError(f"weights must have shape {shape + ('d',)} to match axes, got {W.shape}")
+    if W.shape[-1] < 1:
+        raise ValueError("weights must have at least one component (d >= 1)")
+    if not np.all(np.isfinite(W)):
+        raise ValueError("weights holds non-finite values")
+    return W.copy()
+
+
+def _validate_margin(margin):
+    try:
+        margin = float(margin)
+    except (TypeError, ValueError):
+        raise TypeError(f"margin must be a number, got {type(margin).__name__}") from None
+    if not np.isfinite(margin) or margin < 0:
+        raise ValueError(f"margin must be finite and >= 0, got {margin}")
+    return margin

@@ -1,0 +1,178 @@
+"""Kohonen's Self-Organizing Map, to order samples of unknown topology onto a grid."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ._nodes import equidistant_nodes
+
+__all__ = ["SOM"]
+
+
+class SOM:
+    """A batch Kohonen SOM on a rectangular grid of any dimension.
+
+    Each epoch assigns every sample to its best-matching node and moves every
+    node to the neighbourhood-weighted mean of the samples; the Gaussian
+    neighbourhood shrinks from ``sigma`` to ``sigma_end`` over the epochs.  With
+    ``init="pca"`` the result is deterministic; ``random_state`` seeds the
+    ``"random"`` initialisation.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Nodes per grid axis, e.g. ``(5, 5)``.
+    n_epochs : int
+    sigma, sigma_end : float
+        Neighbourhood width in node units at the first and last epoch;
+        ``sigma`` defaults to half the largest grid size.
+    init : {"pca", "random"}
+    random_state : int or None
+
+    Attributes
+    ----------
+    weights_ : (*shape, d) float, the fitted node vectors
+    quantization_error_ : float, mean distance of the samples to their node
+    """
+
+    def __init__(self, shape, n_epochs=60, sigma=None, sigma_end=0.3, init="pca", random_state=None):
+        self.shape = shape
+        self.n_epochs = n_epochs
+        self.sigma = sigma
+        self.sigma_end = sigma_end
+        self.init = init
+        self.random_state = random_state
+
+    def fit(self, X):
+        """Fit the map to samples ``X``.
+
+        Parameters
+        ----------
+        X : (n, d) float
+
+        Returns
+        -------
+        self
+        """
+        X = self._check_X(X)
+        shape = self._check_shape()
+        if self.init not in ("pca", "random"):
+            raise ValueError(f"init must be 'pca' or 'random', got {self.init!r}")
+        if isinstance(self.n_epochs, bool) or not isinstance(self.n_epochs, (int, np.integer)) or self.n_epochs < 1:
+            raise ValueError(f"n_epochs must be a positive integer, got {self.n_epochs!r}")
+        grid = np.stack(np.unravel_index(np.arange(int(np.prod(shape))), shape), axis=-1).astype(float)
+        W = self._initial(X, shape, grid)
+        d2_grid = ((grid[:, None, :] - grid[None, :, :]) ** 2).sum(-1)
+        s0 = float(self.sigma) if self.sigma is not None else max(shape) / 2.0
+        s1 = float(self.sigma_end)
+        if not (s0 > 0 and s1 > 0):
+            raise ValueError(f"sigma and sigma_end must be > 0, got {s0} and {s1}")
+        for e in range(self.n_epochs):
+            sig = s0 * (s1 / s0) ** (e / max(self.n_epochs - 1, 1))
+            bmu = self._bmu(X, W)
+            h = np.exp(-d2_grid[:, bmu] / (2 * sig * sig))  # (nodes, samples)
+            W = (h @ X) / np.maximum(h.sum(axis=1, keepdims=True), 1e-300)
+        self.weights_ = W.reshape(tuple(shape) + (X.shape[1],))
+        self.quantization_error_ = float(np.mean(np.sqrt(((X - W[self._bmu(X, W)]) ** 2).sum(-1))))
+        return self
+
+    def _initial(self, X, shape, grid):
+        n_nodes = grid.shape[0]
+        if self.init == "random":
+            rng = np.random.default_rng(self.random_state)
+            return X[rng.choice(X.shape[0], n_nodes, replace=X.shape[0] < n_nodes)].astype(float)
+        # PCA: spread the grid along the leading principal axes of the data
+        mean = X.mean(axis=0)
+        U, S, Vt = np.linalg.svd(X - mean, full_matrices=False)
+        std = S / np.sqrt(max(X.shape[0] - 1, 1))
+        W = np.tile(mean, (n_nodes, 1))
+        for i, n in enumerate(shape):
+            if i >= Vt.shape[0]:
+                break
+            coord = equidistant_nodes(n, -1.0, 1.0)[grid[:, i].astype(int)] if n > 1 else np.zeros(n_nodes)
+            W += coord[:, None] * 1.7 * std[i] * Vt[i][None, :]
+        return W
+
+    @staticmethod
+    def _bmu(X, W):
+        D = (W ** 2).sum(1)[None, :] - 2.0 * X @ W.T
+        return D.argmin(axis=1)
+
+    def predict(self, X):
+        """Grid index of each sample's best-matching node, (n, len(shape)) int."""
+        self._check_fitted()
+        X = self._check_X(X, self.weights_.shape[-1])
+        W = self.weights_.reshape(-1, self.weights_.shape[-1])
+        return np.stack(np.unravel_index(self._bmu(X, W), self.weights_.shape[:-1]), axis=-1)
+
+    def order(self, X):
+        """Arrange exactly one sample per node, following the fitted map.
+
+        The samples are matched one-to-one to the nodes by minimal total
+        squared distance (an assignment problem), so a PSOM can be built on the
+        real samples rather than on the SOM's averaged node vectors.
+
+        Parameters
+        ----------
+        X : (N, d) float, N = number of nodes
+
+        Returns
+        -------
+        ordered : (*shape, d) float, ``ordered[a]`` the sample placed at node ``a``
+        """
+        self._check_fitted()
+        X = self._check_X(X, self.weights_.shape[-1])
+        W = self.weights_.reshape(-1, X.shape[1])
+        if X.shape[0] != W.shape[0]:
+            raise ValueError(f"X must hold exactly one sample per node ({W.shape[0]}), got {X.shape[0]}")
+        cost = ((W[:, None, :] - X[None, :, :]) ** 2).sum(-1)
+        rows, cols = linear_sum_assignment(cost)
+        out = np.empty_like(W)
+        out[rows] = X[cols]
+        return out.reshape(self.weights_.shape)
+
+    def to_psom(self, X=None, axes=None, **kwargs):
+        """A PSOM through the fitted node vectors, or through ``order(X)``.
+
+        Parameters
+        ----------
+        X : (N, d) float, optional
+            If given, the network is built on these samples, ordered by :meth:`order`.
+        axes : sequence of arrays, optional
+            Node coordinates; default ``0 … n_i - 1`` per axis.
+        """
+        from ._psom import PSOM
+
+        self._check_fitted()
+        W = self.weights_ if X is None else self.order(X)
+        if axes is None:
+            axes = [np.arange(n, dtype=float) for n in W.shape[:-1]]
+        return PSOM(axes, W, **kwargs)
+
+    def _check_shape(self):
+        try:
+            shape = tuple(int(n) for n in self.shape)
+        except TypeError:
+            raise TypeError(f"shape must be a tuple of integers, got {self.shape!r}") from None
+        if not shape or any(n < 1 for n in shape):
+            raise ValueError(f"shape must be a non-empty tuple of positive integers, got {self.shape!r}")
+        return shape
+
+    @staticmethod
+    def _check_X(X, d=None):
+        try:
+            X = np.asarray(X, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError("X must be an array of numbers") from None
+        if X.ndim != 2 or X.shape[0] < 1:
+            raise ValueError(f"X must have shape (n, d), got {X.shape}")
+        if d is not None and X.shape[1] != d:
+            raise ValueError(f"X must have {d} columns like the fitted map, got {X.shape[1]}")
+        if not np.all(np.isfinite(X)):
+            raise ValueError("X holds non-finite values")
+        return X
+
+    def _check_fitted(self):
+        if not hasattr(self, "weights_"):
+            raise RuntimeError("this SOM is not fitted yet: call fit(X) first")

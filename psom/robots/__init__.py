@@ -1,0 +1,1 @@
+"""Robot demos of the PSOM: the hydraulic finger and the redundant arm."""
