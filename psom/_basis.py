@@ -6,13 +6,16 @@ The 1-D basis is evaluated in the first barycentric ("modified Lagrange") form
 factor are built from prefix and suffix products, so nothing is divided by
 ``s - x_k``: the basis and its derivative are exact at the nodes and smooth
 next to them (Higham 2004 shows this form is backward stable).
+
+Internally batches run in a transposed ``(n, B)`` layout: every elementwise
+operation then sweeps one contiguous row of B queries.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["barycentric_weights", "lagrange_basis", "tensor_basis"]
+__all__ = ["barycentric_weights", "lagrange_basis", "lagrange_columns", "contract_grid", "tensor_basis"]
 
 
 def barycentric_weights(nodes):
@@ -33,12 +36,50 @@ def barycentric_weights(nodes):
     return 1.0 / np.prod(diff, axis=-1)
 
 
-def _products_leaving_one_out(f):
-    """For factors ``f`` (..., n): ``out[..., j] = prod_{k != j} f[..., k]``."""
-    ones = np.ones(f.shape[:-1] + (1,))
-    prefix = np.cumprod(np.concatenate([ones, f[..., :-1]], axis=-1), axis=-1)
-    suffix = np.cumprod(np.concatenate([ones, f[..., :0:-1]], axis=-1), axis=-1)[..., ::-1]
-    return prefix * suffix
+def lagrange_columns(nodes, s, weights, derivative=True):
+    """:func:`lagrange_basis` in the transposed layout ``(n, B)`` used internally.
+
+    The leave-one-out products ``prod_{k != j}(s - x_k)`` and their derivatives
+    come from prefix and suffix products carried together with their
+    derivatives (forward mode), one pass each way over the n nodes.
+
+    Parameters
+    ----------
+    nodes : (n,) or (n, B) float
+    s : (B,) float
+    weights : (n,) or (n, B) float, barycentric weights of ``nodes``
+
+    Returns
+    -------
+    l, dl : (n, B) float each (``dl`` is None without ``derivative``)
+    """
+    x = nodes if nodes.ndim == 2 else nodes[:, None]
+    w = weights if weights.ndim == 2 else weights[:, None]
+    f = s[None, :] - x
+    n = f.shape[0]
+    shape = (n, s.shape[0])
+    pv, sv = np.empty(shape), np.empty(shape)
+    pv[0] = 1.0
+    sv[n - 1] = 1.0
+    for i in range(1, n):
+        np.multiply(pv[i - 1], f[i - 1], out=pv[i])
+    for i in range(n - 2, -1, -1):
+        np.multiply(sv[i + 1], f[i + 1], out=sv[i])
+    l = pv * sv
+    l *= w
+    if not derivative:
+        return l, None
+    pd, sd = np.empty(shape), np.empty(shape)
+    pd[0] = 0.0
+    sd[n - 1] = 0.0
+    for i in range(1, n):
+        pd[i] = pd[i - 1] * f[i - 1] + pv[i - 1]
+    for i in range(n - 2, -1, -1):
+        sd[i] = sd[i + 1] * f[i + 1] + sv[i + 1]
+    dl = pd * sv
+    dl += pv * sd
+    dl *= w
+    return l, dl
 
 
 def lagrange_basis(nodes, s, weights=None, derivative=True):
@@ -61,22 +102,51 @@ def lagrange_basis(nodes, s, weights=None, derivative=True):
     dl : (B, n) float, only with ``derivative``
     """
     x = np.asarray(nodes, dtype=float)
-    s = np.asarray(s, dtype=float)
-    w = barycentric_weights(x) if weights is None else weights
-    f = s[:, None] - x  # (B, n): the factors s - x_k
-    excl = _products_leaving_one_out(f)  # prod_{k != j}(s - x_k)
-    l = w * excl
-    if not derivative:
-        return l
-    n = f.shape[-1]
-    # d/ds prod_{k != j}(s - x_k) = sum_{k != j} prod_{i not in {j, k}}(s - x_i):
-    # the leave-one-out products of the row j whose own factor is set to 1.
-    g = np.broadcast_to(f[:, None, :], f.shape[:1] + (n, n)).copy()
-    g[:, np.arange(n), np.arange(n)] = 1.0
-    excl2 = _products_leaving_one_out(g)  # (B, j, k)
-    excl2[:, np.arange(n), np.arange(n)] = 0.0
-    dl = w * excl2.sum(axis=-1)
-    return l, dl
+    s = np.atleast_1d(np.asarray(s, dtype=float))
+    w = barycentric_weights(x) if weights is None else np.asarray(weights, dtype=float)
+    l, dl = lagrange_columns(x.T, s, w.T, derivative)
+    return (l.T, dl.T) if derivative else l.T
+
+
+def contract_grid(WT, per_axis):
+    """``w(s)`` and ``dw/ds`` of a grid network without forming ``H``.
+
+    Contracts the last grid axis by one matrix product with the (shared)
+    weights, the others one by one: far less work than building the
+    ``(B, N)`` tensor-product basis and its m derivatives.
+
+    Parameters
+    ----------
+    WT : (d * n_1 * ... * n_{m-1}, n_m) float
+        The weights ``(n_1, ..., n_m, d)`` with d moved to the front, reshaped.
+    per_axis : sequence of m ``(l, dl)``, each (n_i, B)
+        From :func:`lagrange_columns`; ``dl`` may be None (no derivative).
+
+    Returns
+    -------
+    w : (d, B) float
+    dw : list of m (d, B) float (empty without derivatives)
+    """
+    l, dl = per_axis[-1]
+    V = WT @ l
+    dV = [] if dl is None else [WT @ dl]
+    for k in range(len(per_axis) - 2, -1, -1):
+        l, dl = per_axis[k]
+        n = l.shape[0]
+        V3 = V.reshape(-1, n, V.shape[-1])
+        new = [_reduce_axis(t.reshape(V3.shape), l) for t in dV]
+        if dl is not None:
+            new.insert(0, _reduce_axis(V3, dl))
+        V, dV = _reduce_axis(V3, l), new
+    return V, dV
+
+
+def _reduce_axis(T, b):
+    """``sum_j T[:, j, :] * b[j, :]`` for T (R, n, B), b (n, B)."""
+    acc = T[:, 0] * b[0]
+    for j in range(1, b.shape[0]):
+        acc += T[:, j] * b[j]
+    return acc
 
 
 def tensor_basis(per_axis, derivative=True):

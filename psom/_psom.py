@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._basis import barycentric_weights, lagrange_basis, tensor_basis
+from ._basis import barycentric_weights, contract_grid, lagrange_basis, lagrange_columns, tensor_basis
 from ._nodes import grid_points, validate_axes
 from ._search import CompletionResult, Schedule, levenberg_marquardt
 
@@ -74,12 +74,15 @@ class PSOM:
         self.shape = self.weights.shape[:-1]
         self._W = self.weights.reshape(-1, self.d)
         self._bw = [barycentric_weights(a) for a in self.axes]
+        # weights with d first, last grid axis last: the layout contract_grid wants
+        self._WT = np.moveaxis(self.weights, -1, 0).reshape(-1, self.shape[-1]).copy()
         self._node_s = grid_points(self.axes).reshape(-1, self.m)
         self._node_idx = np.stack(np.unravel_index(np.arange(self._W.shape[0]), self.shape), axis=-1)
         self._a_lo = np.array([a[0] for a in self.axes])
         self._a_hi = np.array([a[-1] for a in self.axes])
         self._var = self._W.var(axis=0)
         self._trees = {}
+        self._col_cache = {}
 
     @property
     def box(self):
@@ -101,8 +104,7 @@ class PSOM:
         w : (d,) or (B, d) float
         """
         s2, single = self._as_batch(s, self.m, "s")
-        H = self._basis(s2, derivative=False)
-        w = H @ self._W
+        w = self._manifold_for(s2)
         return w[0] if single else w
 
     __call__ = manifold
@@ -119,8 +121,8 @@ class PSOM:
         J : (d, m) or (B, d, m) float
         """
         s2, single = self._as_batch(s, self.m, "s")
-        _, dH = self._basis(s2)
-        J = np.swapaxes(dH @ self._W, 1, 2)
+        per_axis = [lagrange_columns(self.axes[i], s2[:, i], self._bw[i]) for i in range(self.m)]
+        J = np.stack(contract_grid(self._WT, per_axis)[1]).transpose(2, 1, 0)
         return J[0] if single else J
 
     def basis(self, s):
@@ -134,10 +136,6 @@ class PSOM:
         if not derivative:
             per_axis = [(l, None) for l in per_axis]
         return tensor_basis(per_axis, derivative=derivative)
-
-    def _evaluate(self, s, idx):
-        H, dH = self._basis(s)
-        return H @ self._W, dH @ self._W
 
     # -- associative completion ------------------------------------------
 
@@ -184,22 +182,51 @@ class PSOM:
         span = self._a_hi - self._a_lo
         lo, hi = self._a_lo - margin * span, self._a_hi + margin * span
 
+        # Only the input components (p > 0 somewhere) enter the search: the
+        # iteration evaluates the manifold on those columns alone.
         if schedule is None:
+            cols = np.flatnonzero(np.any(P > 0, axis=0))
+            table, Pc = None, P[:, cols]
+        else:
+            cols = np.flatnonzero(np.any(schedule > 0, axis=0))
+            table, Pc = schedule[:, cols], None
+        xc = x2[:, cols]
+        out_s = np.empty((B, self.m))
+        out = [np.empty(B), np.empty(B, bool), np.empty(B, int), np.empty(B, int)]
+        for c0 in range(0, B, self.chunk):
+            sl = slice(c0, min(c0 + self.chunk, B))
+            res = self._complete_chunk(cols, xc[sl], None if Pc is None else Pc[sl], table,
+                                       None if s0 is None else s0[sl], lo, hi, max_iter, max_restarts, tol, restart_cost)
+            out_s[sl] = res[0]
+            for o, r in zip(out, res[1:]):
+                o[sl] = r
+        eps = 1e-9 * span
+        outside = np.any((out_s < self._a_lo - eps) | (out_s > self._a_hi + eps), axis=1)
+        res = CompletionResult(self._manifold_for(out_s), out_s, out[0], out[1], outside, out[2], out[3])
+        return res._squeeze() if single else res
+
+    #: queries per block: keeps the temporaries of a block in cache
+    chunk = 2048
+
+    def _complete_chunk(self, cols, x, P, table, s0, lo, hi, max_iter, max_restarts, tol, restart_cost):
+        """Discrete start, LM search and restarts for one block of queries."""
+        B = x.shape[0]
+        dc = cols.size
+        if table is None:
             weights = lambda t: P  # noqa: E731
             steps_fixed = 0
             p_first = p_final = P
         else:
-            table = schedule
             steps_fixed = table.shape[0] - 1
-            weights = lambda t: np.broadcast_to(table[min(t, steps_fixed)], (B, self.d))  # noqa: E731
+            weights = lambda t: np.broadcast_to(table[min(t, steps_fixed)], (B, dc))  # noqa: E731
             p_first, p_final = weights(0), weights(steps_fixed)
-        scale = np.einsum("bd,d->b", p_final, self._var) + 1e-300
+        scale = p_final @ self._var[cols] + 1e-300
         threshold = restart_cost * scale
         atol = (tol ** 2) * scale
 
         n_trials_max = max_restarts + 1
         n_nodes = n_trials_max - (1 if s0 is not None else 0)
-        ranked = self._rank_nodes(x2, p_first, max(n_nodes, 1))
+        ranked = self._rank_nodes(x, p_first, max(n_nodes, 1), cols)
 
         best_s = np.zeros((B, self.m))
         best_cost = np.full(B, np.inf)
@@ -217,44 +244,65 @@ class PSOM:
                 if k >= ranked.shape[1]:
                     break
                 start = self._node_start(ranked[todo, k])
-            sub_w = (lambda t, _t=todo: weights(t)[_t]) if schedule is not None else (lambda t, _P=P[todo]: _P)
-            s, cost, conv, nit = self._search(x2[todo], sub_w, start, lo, hi, max_iter, tol, steps_fixed, atol[todo])
+            if table is None:
+                sub_w = lambda t, _P=P[todo]: _P  # noqa: E731
+            else:
+                sub_w = lambda t, _n=todo.size: weights(t)[:_n]  # noqa: E731
+            s, cost, conv, nit = self._search(cols, x[todo], sub_w, start, lo, hi, max_iter, tol, steps_fixed, atol[todo])
             n_iter[todo] += nit
             n_trials[todo] += 1
             better = cost < best_cost[todo]
             bi = todo[better]
             best_s[bi], best_cost[bi], best_conv[bi] = s[better], cost[better], conv[better]
             todo = todo[best_cost[todo] > threshold[todo]]
+        return best_s, best_cost, best_conv, n_iter, n_trials
 
-        eps = 1e-9 * span
-        outside = np.any((best_s < self._a_lo - eps) | (best_s > self._a_hi + eps), axis=1)
-        res = CompletionResult(self._manifold_for(best_s), best_s, best_cost, best_conv, outside, n_iter, n_trials)
-        return res._squeeze() if single else res
+    def _columns(self, cols):
+        """The weights restricted to components ``cols``, in contract_grid layout (cached)."""
+        key = cols.tobytes()
+        cache = self.__dict__.setdefault("_col_cache", {})
+        if key not in cache:
+            if len(cache) > 16:
+                cache.clear()
+            W = self.weights[..., cols]
+            cache[key] = (np.moveaxis(W, -1, 0).reshape(-1, self.shape[-1]).copy(), W.reshape(-1, cols.size))
+        return cache[key]
 
-    def _search(self, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol):
-        return levenberg_marquardt(self._evaluate, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol)
+    def _search(self, cols, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol):
+        WT = self._columns(cols)[0]
+
+        def evaluate(s, idx):
+            per_axis = [lagrange_columns(self.axes[i], s[:, i], self._bw[i]) for i in range(self.m)]
+            w, dw = contract_grid(WT, per_axis)
+            return w.T, np.stack(dw).transpose(2, 0, 1)
+
+        return levenberg_marquardt(evaluate, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol)
 
     def _manifold_for(self, s):
-        return self._basis(s, derivative=False) @ self._W
+        per_axis = [lagrange_columns(self.axes[i], s[:, i], self._bw[i], False) for i in range(self.m)]
+        return contract_grid(self._WT, per_axis)[0].T
 
-    def _rank_nodes(self, x, P, k):
-        """Indices (B, k) of the k nodes closest to ``x`` under ``P``, best first."""
-        N = self._W.shape[0]
+    def _rank_nodes(self, x, P, k, cols):
+        """Indices (B, k) of the k nodes closest to ``x`` under ``P``, best first.
+
+        ``x`` and ``P`` hold only the components ``cols``.
+        """
+        Wc = self._columns(cols)[1]
+        N = Wc.shape[0]
         k = min(k, N)
         uniform = np.all(P == P[0])
         if uniform and N > 512:
             # a k-d tree over the weighted input components: O(log N) per query
             p = P[0]
-            key = p.tobytes()
+            key = cols.tobytes() + p.tobytes()
             tree = self._trees.get(key)
-            cols = np.flatnonzero(p > 0)
             if tree is None:
                 if len(self._trees) > 8:
                     self._trees.clear()
-                tree = self._trees[key] = cKDTree(self._W[:, cols] * np.sqrt(p[cols]))
-            _, idx = tree.query(x[:, cols] * np.sqrt(p[cols]), k=k)
+                tree = self._trees[key] = cKDTree(Wc * np.sqrt(p))
+            _, idx = tree.query(x * np.sqrt(p), k=k)
             return idx.reshape(x.shape[0], k)
-        D = (P @ (self._W ** 2).T) - 2.0 * ((x * P) @ self._W.T)
+        D = (P @ (Wc ** 2).T) - 2.0 * ((x * P) @ Wc.T)
         if k < N:
             part = np.argpartition(D, k - 1, axis=1)[:, :k]
         else:
@@ -418,15 +466,16 @@ class LocalPSOM(PSOM):
             start[:, i] = np.clip(st, 0, len(a) - k)
         return start
 
-    def _local(self, s, start, derivative=True):
+    def _local(self, s, start, derivative=True, cols=None):
         per_axis = [lagrange_basis(self._win_nodes[i][start[:, i]], s[:, i], self._win_bw[i][start[:, i]], derivative)
                     for i in range(self.m)]
         if not derivative:
             per_axis = [(l, None) for l in per_axis]
-        Wl = self._W[(start @ self._strides)[:, None] + self._win_offsets[None, :]]  # (b, k^m, d)
+        W = self._W if cols is None else self._columns(cols)[1]
+        Wl = W[(start @ self._strides)[:, None] + self._win_offsets[None, :]]  # (b, k^m, d)
         return tensor_basis(per_axis, derivative), Wl
 
-    def _search(self, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol):
+    def _search(self, cols, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol):
         B = x.shape[0]
         s = start.copy()
         win = self._window_start(s)
@@ -436,7 +485,7 @@ class LocalPSOM(PSOM):
         todo = np.arange(B)
         for _ in range(self.max_shifts + 1):
             def evaluate(sv, idx, _todo=todo):
-                (H, dH), Wl = self._local(sv, win[_todo[idx]])
+                (H, dH), Wl = self._local(sv, win[_todo[idx]], cols=cols)
                 return np.matmul(H[:, None, :], Wl)[:, 0], np.matmul(dH, Wl)
 
             sub_w = lambda t, _todo=todo: weights(t)[_todo]  # noqa: E731
