@@ -1,0 +1,433 @@
+"""The stereo rig (OpenCV conventions) and the palm placement.
+
+Camera model: OpenCV's pinhole with distortion (``cv2.projectPoints``); pixel
+``(u, v)`` has its centre at integer coordinates, ``u`` to the right, ``v``
+down; camera frames have ``x`` right, ``y`` down, ``z`` forward (metres).
+The left camera frame is the rig's reference frame: a point ``X_l`` there is
+``X_r = R · X_l + T`` in the right camera (exactly the ``R, T`` of
+``cv2.stereoCalibrate``), so the right camera's centre is ``-Rᵀ T``.
+
+Files are OpenCV FileStorage YAML with ``cv2.stereoCalibrate`` /
+``cv2.stereoRectify`` field names: ``K1 D1 K2 D2 R T E F`` plus
+``image_width image_height`` and, on writing, the rectification
+``R1 R2 P1 P2 Q`` (recomputed, not trusted, on reading).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "StereoRig",
+    "Rectification",
+    "PalmPose",
+    "default_rig",
+    "default_palm_pose",
+    "DATA_DIR",
+    "DEFAULT_RIG_PATH",
+    "DEFAULT_PALM_POSE_PATH",
+    "atomic_write",
+]
+
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+DEFAULT_RIG_PATH = DATA_DIR / "rig.yaml"
+DEFAULT_PALM_POSE_PATH = DATA_DIR / "palm_pose.json"
+
+_VIEWS = ("left", "right")
+
+
+def atomic_write(path, write):
+    """Write a file atomically: ``write(tmp_path)`` then rename over ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination.
+    write : callable
+        Called with a temporary path in the same folder (same suffix as
+        ``path``); it must create that file.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent or ".")
+    os.close(fd)
+    try:
+        write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _skew(t):
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+class Rectification(NamedTuple):
+    """Output of :meth:`StereoRig.rectify` (``cv2.stereoRectify`` + remap tables).
+
+    ``map_left`` / ``map_right`` are ``(map1, map2)`` pairs for ``cv2.remap``
+    from ``cv2.initUndistortRectifyMap`` (CV_32FC1 x and y maps, (H, W)).
+    """
+
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    Q: np.ndarray
+    map_left: tuple
+    map_right: tuple
+    roi_left: tuple
+    roi_right: tuple
+
+    def remap(self, image, view="left", interpolation=cv2.INTER_LINEAR):
+        """Rectify an image of ``view``: (H, W[, C]) -> (H, W[, C])."""
+        m1, m2 = self.map_left if view == "left" else self.map_right
+        return cv2.remap(image, m1, m2, interpolation)
+
+
+class StereoRig:
+    """Two calibrated cameras.
+
+    Parameters
+    ----------
+    K1, K2 : array_like, shape (3, 3)
+        Camera matrices of the left and right camera, pixels.
+    D1, D2 : array_like, shape (k,)
+        OpenCV distortion coefficients (k in 4, 5, 8, 12, 14; zeros: none).
+    R : array_like, shape (3, 3)
+        Rotation left camera -> right camera.
+    T : array_like, shape (3,)
+        Translation left camera -> right camera, metres.
+    image_size : (int, int)
+        ``(width, height)`` in pixels.
+    """
+
+    def __init__(self, K1, D1, K2, D2, R, T, image_size=(640, 480)):
+        self.K1 = self._mat(K1, (3, 3), "K1")
+        self.K2 = self._mat(K2, (3, 3), "K2")
+        self.D1 = self._dist(D1, "D1")
+        self.D2 = self._dist(D2, "D2")
+        self.R = self._mat(R, (3, 3), "R")
+        self.T = self._mat(T, (3,), "T")
+        if not np.allclose(self.R @ self.R.T, np.eye(3), atol=1e-6) or np.linalg.det(self.R) < 0:
+            raise ValueError("R is not a rotation matrix")
+        w, h = (int(v) for v in image_size)
+        if w <= 0 or h <= 0:
+            raise ValueError(f"image_size must be positive, got {image_size!r}")
+        self.image_size = (w, h)
+        self._rect = None
+
+    @staticmethod
+    def _mat(a, shape, name):
+        a = np.asarray(a, dtype=np.float64)
+        if a.size != int(np.prod(shape)):
+            raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+        a = a.reshape(shape)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} has non-finite entries")
+        return a
+
+    @staticmethod
+    def _dist(d, name):
+        d = np.asarray(d, dtype=np.float64).ravel()
+        if d.size not in (4, 5, 8, 12, 14):
+            raise ValueError(f"{name} must have 4, 5, 8, 12 or 14 coefficients, got {d.size}")
+        if not np.all(np.isfinite(d)):
+            raise ValueError(f"{name} has non-finite entries")
+        return d
+
+    # -- geometry -------------------------------------------------------------
+    @property
+    def width(self):
+        return self.image_size[0]
+
+    @property
+    def height(self):
+        return self.image_size[1]
+
+    @property
+    def baseline(self):
+        """Distance between the camera centres, metres."""
+        return float(np.linalg.norm(self.T))
+
+    @property
+    def E(self):
+        """Essential matrix ``[T]× R`` (3, 3)."""
+        return _skew(self.T) @ self.R
+
+    @property
+    def F(self):
+        """Fundamental matrix ``K2⁻ᵀ E K1⁻¹`` (3, 3), normalised to ``F[2, 2] = 1`` when possible."""
+        F = np.linalg.inv(self.K2).T @ self.E @ np.linalg.inv(self.K1)
+        return F / F[2, 2] if abs(F[2, 2]) > 1e-12 else F
+
+    def K(self, view="left"):
+        """Camera matrix (3, 3) of ``view``."""
+        return self.K1 if self._view(view) == "left" else self.K2
+
+    def D(self, view="left"):
+        """Distortion coefficients (k,) of ``view``."""
+        return self.D1 if self._view(view) == "left" else self.D2
+
+    def extrinsics(self, view="left"):
+        """``(R, t)`` mapping left-camera points into ``view``'s camera frame."""
+        if self._view(view) == "left":
+            return np.eye(3), np.zeros(3)
+        return self.R, self.T
+
+    def camera_center(self, view="left"):
+        """Centre of ``view``'s camera in the left camera frame (3,), metres."""
+        R, t = self.extrinsics(view)
+        return -R.T @ t
+
+    @staticmethod
+    def _view(view):
+        if view not in _VIEWS:
+            raise ValueError(f"view must be 'left' or 'right', got {view!r}")
+        return view
+
+    def to_view(self, points_left_cam, view="left"):
+        """Left-camera points (N, 3) -> the same points in ``view``'s camera frame (N, 3)."""
+        P = np.asarray(points_left_cam, dtype=np.float64).reshape(-1, 3)
+        R, t = self.extrinsics(view)
+        return P @ R.T + t
+
+    def project(self, points_left_cam, view="left"):
+        """Project left-camera points into ``view`` (``cv2.projectPoints``, with distortion).
+
+        Parameters
+        ----------
+        points_left_cam : array_like, shape (N, 3)
+            Points in the left camera frame, metres.
+        view : {"left", "right"}
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Pixel coordinates ``(u, v)``.
+        """
+        P = np.asarray(points_left_cam, dtype=np.float64).reshape(-1, 3)
+        if len(P) == 0:
+            return np.zeros((0, 2))
+        R, t = self.extrinsics(view)
+        rvec = cv2.Rodrigues(R)[0]
+        uv, _ = cv2.projectPoints(P, rvec, t.reshape(3, 1), self.K(view), self.D(view))
+        return uv.reshape(-1, 2)
+
+    def rectify(self, alpha=0.0):
+        """``cv2.stereoRectify`` and the rectification maps (cached per ``alpha``).
+
+        Parameters
+        ----------
+        alpha : float
+            Free scaling parameter of ``cv2.stereoRectify`` (0: only valid
+            pixels, 1: all source pixels; -1: OpenCV's default).
+
+        Returns
+        -------
+        Rectification
+            ``R1, R2, P1, P2, Q, map_left, map_right, roi_left, roi_right``.
+        """
+        if self._rect is not None and self._rect[0] == alpha:
+            return self._rect[1]
+        R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
+            self.K1, self.D1, self.K2, self.D2, self.image_size, self.R, self.T.reshape(3, 1),
+            flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha,
+        )
+        maps = [
+            cv2.initUndistortRectifyMap(K, D, Rr, P, self.image_size, cv2.CV_32FC1)
+            for K, D, Rr, P in ((self.K1, self.D1, R1, P1), (self.K2, self.D2, R2, P2))
+        ]
+        rect = Rectification(R1, R2, P1, P2, Q, tuple(maps[0]), tuple(maps[1]), tuple(roi1), tuple(roi2))
+        self._rect = (alpha, rect)
+        return rect
+
+    # -- files ----------------------------------------------------------------
+    def save(self, path):
+        """Write OpenCV FileStorage YAML (atomically): K1 D1 K2 D2 R T E F, image size, R1 R2 P1 P2 Q."""
+        path = Path(path)
+        rect = self.rectify()
+
+        def write(tmp):
+            fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
+            try:
+                fs.writeComment("GREFIT stereo rig; lengths in metres; X_right = R X_left + T (cv2.stereoCalibrate)")
+                fs.write("image_width", self.width)
+                fs.write("image_height", self.height)
+                for name in ("K1", "K2", "R"):
+                    fs.write(name, getattr(self, name))
+                for name in ("D1", "D2"):
+                    fs.write(name, getattr(self, name).reshape(1, -1))
+                fs.write("T", self.T.reshape(3, 1))
+                fs.write("E", self.E)
+                fs.write("F", self.F)
+                for name in ("R1", "R2", "P1", "P2", "Q"):
+                    fs.write(name, getattr(rect, name))
+            finally:
+                fs.release()
+
+        atomic_write(path, write)
+
+    @classmethod
+    def load(cls, path):
+        """Read a rig from OpenCV FileStorage YAML (or XML/JSON FileStorage).
+
+        Raises
+        ------
+        FileNotFoundError
+            The file does not exist.
+        ValueError
+            The file is not FileStorage, or lacks / has bad ``K1 D1 K2 D2 R T``
+            or image size (the message names the field).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"rig file not found: {path}")
+        try:
+            fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        except cv2.error as e:
+            msg = str(e).strip().splitlines()[-1] if str(e).strip() else "parse error"
+            raise ValueError(f"{path}: not an OpenCV FileStorage YAML file ({msg})") from None
+        try:
+            if not fs.isOpened():
+                raise ValueError(f"{path}: not an OpenCV FileStorage YAML file")
+            vals = {}
+            for name in ("K1", "D1", "K2", "D2", "R", "T"):
+                node = fs.getNode(name)
+                m = node.mat() if not node.empty() else None
+                if m is None:
+                    raise ValueError(f"{path}: missing or non-matrix field {name}")
+                vals[name] = m
+            size = cls._read_size(fs, path)
+        finally:
+            fs.release()
+        try:
+            return cls(image_size=size, **vals)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+
+    @staticmethod
+    def _read_size(fs, path):
+        w, h = fs.getNode("image_width"), fs.getNode("image_height")
+        if not w.empty() and not h.empty():
+            return int(w.real()), int(h.real())
+        node = fs.getNode("image_size")
+        if not node.empty():
+            if node.isSeq() and node.size() == 2:
+                return int(node.at(0).real()), int(node.at(1).real())
+            m = node.mat()
+            if m is not None and m.size == 2:
+                return int(m.ravel()[0]), int(m.ravel()[1])
+        raise ValueError(f"{path}: missing image size (image_width and image_height)")
+
+    def __repr__(self):
+        f = self.K1[0, 0]
+        return f"StereoRig({self.width}x{self.height}, f={f:.1f}px, baseline={self.baseline * 100:.2f}cm)"
+
+
+def default_rig():
+    """The committed default rig, ``data/rig.yaml``."""
+    return StereoRig.load(DEFAULT_RIG_PATH)
+
+
+class PalmPose:
+    """Placement of the hand frame in the left camera frame: ``X_cam = R · X_hand + t``.
+
+    Parameters
+    ----------
+    R : array_like, shape (3, 3)
+        Rotation hand -> left camera.
+    t : array_like, shape (3,)
+        Hand-frame origin (the wrist) in the left camera frame, metres.
+    """
+
+    def __init__(self, R, t):
+        self.R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+        self.t = np.asarray(t, dtype=np.float64).reshape(3)
+        if not np.allclose(self.R @ self.R.T, np.eye(3), atol=1e-6) or np.linalg.det(self.R) < 0:
+            raise ValueError("PalmPose.R is not a rotation matrix")
+        if not np.all(np.isfinite(self.t)):
+            raise ValueError("PalmPose.t has non-finite entries")
+
+    @property
+    def matrix(self):
+        """(4, 4) homogeneous transform hand -> left camera."""
+        M = np.eye(4)
+        M[:3, :3] = self.R
+        M[:3, 3] = self.t
+        return M
+
+    def apply(self, points_hand):
+        """Hand-frame points (..., 3) -> left-camera points (..., 3), metres."""
+        P = np.asarray(points_hand, dtype=np.float64)
+        return P @ self.R.T + self.t
+
+    def perturbed(self, rng, rot_deg=10.0, shift_m=0.02):
+        """A random nearby pose: rotation by up to ``rot_deg`` about a random
+        axis through the wrist, shift uniform in ``±shift_m`` per axis."""
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        ang = np.radians(rng.uniform(-rot_deg, rot_deg))
+        dR = cv2.Rodrigues(axis * ang)[0]
+        return PalmPose(self.R @ dR, self.t + rng.uniform(-shift_m, shift_m, size=3))
+
+    def to_dict(self):
+        return {
+            "R": self.R.tolist(),
+            "t": self.t.tolist(),
+            "frame": "hand -> left camera: X_cam = R X_hand + t",
+            "units": "metres",
+        }
+
+    @classmethod
+    def from_dict(cls, d):
+        try:
+            return cls(d["R"], d["t"])
+        except (KeyError, TypeError) as e:
+            raise ValueError(f"palm pose needs 'R' (3x3) and 't' (3): {e}") from None
+
+    def save(self, path):
+        """Write JSON (atomically)."""
+        d = self.to_dict()
+        rows = ",\n    ".join(json.dumps(r) for r in d["R"])
+        text = (
+            f'{{\n  "R": [\n    {rows}\n  ],\n  "t": {json.dumps(d["t"])},\n'
+            f'  "frame": {json.dumps(d["frame"])},\n  "units": "metres"\n}}\n'
+        )
+        atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+    @classmethod
+    def load(cls, path):
+        """Read JSON written by :meth:`save`; ``ValueError`` on malformed input."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"palm pose file not found: {path}")
+        try:
+            d = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: invalid JSON ({e})") from None
+        if not isinstance(d, dict):
+            raise ValueError(f"{path}: expected a JSON object with 'R' and 't'")
+        try:
+            return cls.from_dict(d)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+
+    def __repr__(self):
+        return f"PalmPose(t={np.round(self.t, 4).tolist()} m)"
+
+
+def default_palm_pose():
+    """The committed default palm placement, ``data/palm_pose.json``."""
+    return PalmPose.load(DEFAULT_PALM_POSE_PATH)
