@@ -72,14 +72,18 @@ class PSOM:
         self.m = len(self.axes)
         self.d = self.weights.shape[-1]
         self.shape = self.weights.shape[:-1]
-        self._W = self.weights.reshape(-1, self.d)
         self._bw = [barycentric_weights(a) for a in self.axes]
-        # weights with d first, last grid axis last: the layout contract_grid wants
-        self._WT = np.moveaxis(self.weights, -1, 0).reshape(-1, self.shape[-1]).copy()
         self._node_s = grid_points(self.axes).reshape(-1, self.m)
-        self._node_idx = np.stack(np.unravel_index(np.arange(self._W.shape[0]), self.shape), axis=-1)
+        self._node_idx = np.stack(np.unravel_index(np.arange(int(np.prod(self.shape))), self.shape), axis=-1)
         self._a_lo = np.array([a[0] for a in self.axes])
         self._a_hi = np.array([a[-1] for a in self.axes])
+        self._weights_changed()
+
+    def _weights_changed(self):
+        """Refresh what is derived from the weights (after construction or learning)."""
+        self._W = self.weights.reshape(-1, self.d)
+        # weights with d first, last grid axis last: the layout contract_grid wants
+        self._WT = np.moveaxis(self.weights, -1, 0).reshape(-1, self.shape[-1]).copy()
         self._var = self._W.var(axis=0)
         self._trees = {}
         self._col_cache = {}
@@ -352,7 +356,7 @@ class PSOM:
             H = self.basis(res.s)
             W += epsilon * H[:, None] * (xi - H @ W)[None, :]
             self.weights = W.reshape(self.weights.shape)
-            self._prepare()
+            self._weights_changed()
         return self
 
     # -- persistence -------------------------------------------------------

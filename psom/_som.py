@@ -87,11 +87,13 @@ class SOM:
         U, S, Vt = np.linalg.svd(X - mean, full_matrices=False)
         std = S / np.sqrt(max(X.shape[0] - 1, 1))
         W = np.tile(mean, (n_nodes, 1))
-        for i, n in enumerate(shape):
-            if i >= Vt.shape[0]:
-                break
-            coord = equidistant_nodes(n, -1.0, 1.0)[grid[:, i].astype(int)] if n > 1 else np.zeros(n_nodes)
-            W += coord[:, None] * 1.7 * std[i] * Vt[i][None, :]
+        # the longest grid axis along the first principal axis, and so on
+        for rank, i in enumerate(np.argsort([-n for n in shape], kind="stable")):
+            n = shape[i]
+            if rank >= Vt.shape[0] or n < 2:
+                continue
+            coord = equidistant_nodes(n, -1.0, 1.0)[grid[:, i].astype(int)]
+            W += coord[:, None] * 1.7 * std[rank] * Vt[rank][None, :]
         return W
 
     @staticmethod

@@ -1,0 +1,174 @@
+"""Baselines for the finger's inverse kinematics: MLPs (torch) and an RBF interpolator (scipy).
+
+Both learn the one-way map r -> theta from exactly the training tuples the
+PSOM gets (they ignore the grid order: that is the point of the comparison,
+sec. 3.1 "Information from Topology").  Inputs and outputs are normalised to
+zero mean and unit variance per component with the training set's statistics.
+
+MLPs: tanh hidden layers and a linear output layer, as in the paper; float64;
+full-batch L-BFGS with a strong-Wolfe line search until its gradient or
+change tolerance stops it (or ``max_iter`` iterations); the best training
+loss of several fixed seeds is kept.  The training loss reported is the mean
+squared error of the normalised outputs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["MLP_ARCHITECTURES", "Normaliser", "MLPBaseline", "RBFBaseline", "fit_mlp", "fit_rbf"]
+
+#: name -> hidden layer sizes (the paper's 3-50-3 and 3-100-3, and one with two hidden layers).
+MLP_ARCHITECTURES = {
+    "mlp-3-50-3": (50,),
+    "mlp-3-100-3": (100,),
+    "mlp-3-30-30-3": (30, 30),
+}
+
+#: torch's intra-op threads for training and recall (the machines are shared).
+TORCH_THREADS = 2
+
+
+@dataclass
+class Normaliser:
+    """Per-component z-scores from a training set."""
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def fit(cls, X):
+        X = np.asarray(X, dtype=float)
+        std = X.std(axis=0)
+        return cls(X.mean(axis=0), np.where(std > 0, std, 1.0))
+
+    def apply(self, X):
+        return (np.asarray(X, dtype=float) - self.mean) / self.std
+
+    def invert(self, Z):
+        return np.asarray(Z, dtype=float) * self.std + self.mean
+
+
+@dataclass
+class MLPBaseline:
+    """A trained MLP ``r -> theta``; ``predict(r)`` gives joint angles in degrees."""
+
+    name: str
+    model: object
+    x_norm: Normaliser
+    y_norm: Normaliser
+    info: dict = field(default_factory=dict)
+
+    def predict(self, r):
+        import torch
+
+        with torch.no_grad():
+            z = self.model(torch.from_numpy(self.x_norm.apply(r)))
+        return self.y_norm.invert(z.numpy())
+
+
+def _mlp(hidden, seed):
+    import torch
+
+    torch.manual_seed(seed)
+    layers, width = [], 3
+    for h in hidden:
+        layers += [torch.nn.Linear(width, h), torch.nn.Tanh()]
+        width = h
+    layers.append(torch.nn.Linear(width, 3))
+    return torch.nn.Sequential(*layers).double()
+
+
+def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000):
+    """Train the MLP ``name`` (a key of :data:`MLP_ARCHITECTURES`) on ``r -> theta``.
+
+    Parameters
+    ----------
+    r : (N, 3) fingertip positions, mm
+    theta : (N, 3) joint angles, deg
+    seeds : the fixed seeds tried; the lowest training loss wins
+    max_iter : L-BFGS iteration cap per seed
+
+    Returns
+    -------
+    MLPBaseline with ``info``: ``training_loss`` (normalised MSE of the kept
+    seed), ``training_rms_deg``, ``seed``, ``iterations``, ``seed_losses``,
+    ``train_seconds``.
+    """
+    import torch
+
+    if torch.get_num_threads() > TORCH_THREADS:
+        torch.set_num_threads(TORCH_THREADS)
+    hidden = MLP_ARCHITECTURES[name]
+    xn, yn = Normaliser.fit(r), Normaliser.fit(theta)
+    X = torch.from_numpy(xn.apply(r))
+    Y = torch.from_numpy(yn.apply(theta))
+    t0 = time.perf_counter()
+    best = None
+    losses = []
+    for seed in seeds:
+        model = _mlp(hidden, seed)
+        opt = torch.optim.LBFGS(model.parameters(), lr=1.0, max_iter=max_iter, max_eval=int(max_iter * 1.25),
+                                tolerance_grad=1e-9, tolerance_change=1e-15, history_size=50,
+                                line_search_fn="strong_wolfe")
+
+        def closure():
+            opt.zero_grad()
+            loss = torch.mean((model(X) - Y) ** 2)
+            loss.backward()
+            return loss
+
+        opt.step(closure)
+        with torch.no_grad():
+            loss = float(torch.mean((model(X) - Y) ** 2))
+        n_iter = int(opt.state[opt._params[0]].get("n_iter", 0))
+        losses.append(loss)
+        if best is None or loss < best[0]:
+            best = (loss, seed, model, n_iter)
+    loss, seed, model, n_iter = best
+    out = MLPBaseline(name, model, xn, yn)
+    resid = out.predict(r) - theta
+    out.info = {
+        "training_loss": loss,
+        "training_rms_deg": float(np.sqrt(np.mean(resid ** 2))),
+        "seed": seed,
+        "iterations": n_iter,
+        "seed_losses": losses,
+        "train_seconds": time.perf_counter() - t0,
+    }
+    return out
+
+
+@dataclass
+class RBFBaseline:
+    """scipy's RBFInterpolator ``r -> theta`` on normalised data."""
+
+    name: str
+    interp: object
+    x_norm: Normaliser
+    y_norm: Normaliser
+    info: dict = field(default_factory=dict)
+
+    def predict(self, r):
+        return self.y_norm.invert(self.interp(self.x_norm.apply(r)))
+
+
+def fit_rbf(r, theta, kernel="thin_plate_spline"):
+    """scipy.interpolate.RBFInterpolator (exact interpolation, degree-1 polynomial tail)."""
+    from scipy.interpolate import RBFInterpolator
+
+    t0 = time.perf_counter()
+    xn, yn = Normaliser.fit(r), Normaliser.fit(theta)
+    interp = RBFInterpolator(xn.apply(r), yn.apply(theta), kernel=kernel)
+    out = RBFBaseline("rbf", interp, xn, yn)
+    resid = out.predict(r) - theta
+    out.info = {
+        "kernel": kernel,
+        "training_loss": float(np.mean((resid / yn.std) ** 2)),
+        "training_rms_deg": float(np.sqrt(np.mean(resid ** 2))),
+        "train_seconds": time.perf_counter() - t0,
+    }
+    return out

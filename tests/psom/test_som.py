@@ -1,0 +1,61 @@
+"""The Kohonen SOM orders shuffled samples onto their grid."""
+
+import numpy as np
+import pytest
+
+import psom
+
+
+def _is_grid_isomorphism(index, shape):
+    """index[a] = grid position assigned to true node a; neighbours stay neighbours."""
+    true = np.stack(np.unravel_index(np.arange(index.shape[0]), shape), axis=-1)
+    for a in range(len(true)):
+        for b in range(len(true)):
+            if np.abs(true[a] - true[b]).sum() == 1 and np.abs(index[a] - index[b]).sum() != 1:
+                return False
+    return True
+
+
+@pytest.mark.parametrize("shape", [(5, 5), (3, 4, 3), (4, 3, 5)])
+def test_som_recovers_the_topology_of_a_shuffled_grid(shape):
+    axes = [np.arange(n, dtype=float) for n in shape]  # unit node spacing
+    pts = psom.grid_points(axes).reshape(-1, len(shape))
+    # embed the grid in a higher space through a smooth, bending map
+    X = np.c_[pts, np.sin(0.5 * pts[:, 0]) * 0.5, pts.sum(1) ** 2 * 0.02]
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(len(X))
+    som = psom.SOM(shape, n_epochs=80, random_state=0).fit(X[perm])
+    assigned = som.predict(X)  # grid index of each true node
+    assert len({tuple(a) for a in assigned}) == len(X)  # one sample per node
+    assert _is_grid_isomorphism(assigned, shape)
+    ordered = som.order(X[perm])
+    net = som.to_psom(X[perm], axes=axes)
+    # the PSOM built on the ordered samples passes through every sample
+    for a, x in zip(np.ndindex(*shape), ordered.reshape(-1, X.shape[1])):
+        np.testing.assert_allclose(net.weights[a], x)
+
+
+def test_som_then_psom_refines_with_the_online_rule():
+    shape = (4, 4)
+    pts = psom.grid_points([np.linspace(0, 1, 4)] * 2).reshape(-1, 2)
+    f = lambda s: np.c_[s, np.sin(2 * s[:, 0]) * s[:, 1]]  # noqa: E731
+    X = f(pts)
+    som = psom.SOM(shape, n_epochs=60).fit(X[np.random.default_rng(1).permutation(16)])
+    net = som.to_psom()  # node vectors: averaged, not yet exact
+    test = f(np.random.default_rng(2).uniform(0.05, 0.95, (200, 2)))
+    err = lambda: np.abs(net.complete(np.c_[test[:, :2], np.full(200, np.nan)], [1, 1, 0]).x[:, 2] - test[:, 2]).mean()  # noqa: E731
+    before = err()
+    net.learn(f(np.random.default_rng(3).uniform(0, 1, (200, 2))), epsilon=0.2)
+    assert err() < before
+
+
+def test_som_validation():
+    with pytest.raises(ValueError, match="X"):
+        psom.SOM((3, 3)).fit(np.zeros(5))
+    with pytest.raises(ValueError, match="shape"):
+        psom.SOM((0, 3)).fit(np.zeros((5, 2)))
+    with pytest.raises(RuntimeError, match="fit"):
+        psom.SOM((3, 3)).predict(np.zeros((2, 2)))
+    som = psom.SOM((2, 2)).fit(np.random.default_rng(0).normal(size=(20, 3)))
+    with pytest.raises(ValueError, match="one sample per node"):
+        som.order(np.zeros((5, 3)))

@@ -1,0 +1,77 @@
+"""Bad input gets a ValueError/TypeError that names the argument."""
+
+import numpy as np
+import pytest
+
+import psom
+
+AX = [np.linspace(0, 1, 3), np.linspace(0, 1, 4)]
+W = np.zeros((3, 4, 5))
+
+
+@pytest.mark.parametrize("axes, weights, match", [
+    ([np.linspace(0, 1, 3)], W, "weights must have shape"),
+    ([np.linspace(0, 1, 4), np.linspace(0, 1, 3)], W, "weights must have shape"),
+    ([np.array([0, 0.5, 0.5]), np.linspace(0, 1, 4)], W, r"axes\[0\] has repeated"),
+    ([np.array([0, 1, 0.5]), np.linspace(0, 1, 4)], W, r"axes\[0\] must be strictly increasing"),
+    ([np.array([0, 1, np.nan]), np.linspace(0, 1, 4)], W, r"axes\[0\] holds non-finite"),
+    ([np.linspace(0, 1, 3), np.array([[0, 1]])], W, r"axes\[1\] must be 1-D"),
+    (AX, np.where(np.arange(5) == 2, np.inf, W), "weights holds non-finite"),
+    ([], W, "axes must hold at least one axis"),
+])
+def test_constructor_rejects(axes, weights, match):
+    with pytest.raises(ValueError, match=match):
+        psom.PSOM(axes, weights)
+
+
+def test_single_1d_array_as_axes_is_a_type_error():
+    with pytest.raises(TypeError, match="axes"):
+        psom.PSOM(np.linspace(0, 1, 3), np.zeros((3, 1)))
+
+
+@pytest.fixture
+def net():
+    return psom.PSOM(AX, np.random.default_rng(0).normal(size=(3, 4, 5)))
+
+
+@pytest.mark.parametrize("x, p, match", [
+    (np.zeros(4), np.ones(5), r"x must have shape \(5,\)"),
+    (np.zeros(5), np.ones(4), "p must have length d=5"),
+    (np.zeros(5), [1, -1, 0, 0, 0], "p must hold finite weights"),
+    (np.zeros(5), np.zeros(5), "at least one positive"),
+    ([0, np.nan, 0, 0, 0], np.ones(5), "component 1, whose weight p is > 0"),
+    (np.zeros((3, 5)), np.ones((2, 5)), r"p must have shape \(5,\) or \(3, 5\)"),
+])
+def test_complete_rejects(net, x, p, match):
+    with pytest.raises(ValueError, match=match):
+        net.complete(x, p)
+
+
+def test_complete_rejects_bad_s0_and_options(net):
+    with pytest.raises(ValueError, match="s0"):
+        net.complete(np.zeros(5), np.ones(5), s0=[0.1, 0.2, 0.3])
+    with pytest.raises(ValueError, match="max_restarts"):
+        net.complete(np.zeros(5), np.ones(5), max_restarts=-1)
+    with pytest.raises(ValueError, match="margin"):
+        net.complete(np.zeros(5), np.ones(5), margin=-0.1)
+    with pytest.raises(ValueError, match="Schedule table"):
+        net.complete(np.zeros(5), psom.Schedule(np.ones((3, 4))))
+
+
+def test_nan_allowed_where_p_is_zero(net):
+    res = net.complete([np.nan, 0.1, np.nan, np.nan, np.nan], [0, 1, 0, 0, 0])
+    assert np.all(np.isfinite(res.x))
+
+
+def test_manifold_rejects_wrong_shape(net):
+    with pytest.raises(ValueError, match=r"s must have shape \(2,\)"):
+        net.manifold(np.zeros(3))
+
+
+def test_node_helpers_reject():
+    with pytest.raises(ValueError, match="n must be >= 2"):
+        psom.chebyshev_nodes(1)
+    with pytest.raises(ValueError, match="lo < hi"):
+        psom.equidistant_nodes(3, 1.0, 0.0)
+    with pytest.raises(TypeError, match="n must be an integer"):
+        psom.chebyshev_nodes(2.5)
