@@ -195,42 +195,41 @@ class PSOM:
             cols = np.flatnonzero(np.any(schedule > 0, axis=0))
             table, Pc = schedule[:, cols], None
         xc = x2[:, cols]
-        out_s = np.empty((B, self.m))
-        out = [np.empty(B), np.empty(B, bool), np.empty(B, int), np.empty(B, int)]
-        for c0 in range(0, B, self.chunk):
-            sl = slice(c0, min(c0 + self.chunk, B))
-            res = self._complete_chunk(cols, xc[sl], None if Pc is None else Pc[sl], table,
-                                       None if s0 is None else s0[sl], lo, hi, max_iter, max_restarts, tol, restart_cost)
-            out_s[sl] = res[0]
-            for o, r in zip(out, res[1:]):
-                o[sl] = r
+        out = self._complete_columns(cols, xc, None if table is not None else Pc, table, s0, lo, hi,
+                                     max_iter, max_restarts, tol, restart_cost)
+        best_s = out[0]
         eps = 1e-9 * span
-        outside = np.any((out_s < self._a_lo - eps) | (out_s > self._a_hi + eps), axis=1)
-        res = CompletionResult(self._manifold_for(out_s), out_s, out[0], out[1], outside, out[2], out[3])
+        outside = np.any((best_s < self._a_lo - eps) | (best_s > self._a_hi + eps), axis=1)
+        res = CompletionResult(self._manifold_for(best_s), best_s, out[1], out[2], outside, out[3], out[4])
         return res._squeeze() if single else res
 
-    #: queries per block: keeps the temporaries of a block in cache
+    #: queries per block of the search: keeps a block's temporaries in cache
     chunk = 2048
 
-    def _complete_chunk(self, cols, x, P, table, s0, lo, hi, max_iter, max_restarts, tol, restart_cost):
-        """Discrete start, LM search and restarts for one block of queries."""
+    def _complete_columns(self, cols, x, P, table, s0, lo, hi, max_iter, max_restarts, tol, restart_cost):
+        """Discrete start, LM search and restarts on the input columns ``cols``.
+
+        Each trial runs over all queries still above the restart threshold, in
+        blocks of :attr:`chunk`, so that the few hard queries that need
+        restarts share their iterations.
+        """
         B = x.shape[0]
         dc = cols.size
         if table is None:
-            weights = lambda t: P  # noqa: E731
             steps_fixed = 0
             p_first = p_final = P
         else:
             steps_fixed = table.shape[0] - 1
-            weights = lambda t: np.broadcast_to(table[min(t, steps_fixed)], (B, dc))  # noqa: E731
-            p_first, p_final = weights(0), weights(steps_fixed)
+            p_first = np.broadcast_to(table[0], (B, dc))
+            p_final = np.broadcast_to(table[-1], (B, dc))
         scale = p_final @ self._var[cols] + 1e-300
         threshold = restart_cost * scale
         atol = (tol ** 2) * scale
 
         n_trials_max = max_restarts + 1
-        n_nodes = n_trials_max - (1 if s0 is not None else 0)
-        ranked = self._rank_nodes(x, p_first, max(n_nodes, 1), cols)
+        n_nodes = max(n_trials_max - (1 if s0 is not None else 0), 1)
+        ranked = np.concatenate([self._rank_nodes(x[c:c + self.chunk], p_first[c:c + self.chunk], n_nodes, cols)
+                                 for c in range(0, B, self.chunk)])
 
         best_s = np.zeros((B, self.m))
         best_cost = np.full(B, np.inf)
@@ -248,16 +247,19 @@ class PSOM:
                 if k >= ranked.shape[1]:
                     break
                 start = self._node_start(ranked[todo, k])
-            if table is None:
-                sub_w = lambda t, _P=P[todo]: _P  # noqa: E731
-            else:
-                sub_w = lambda t, _n=todo.size: weights(t)[:_n]  # noqa: E731
-            s, cost, conv, nit = self._search(cols, x[todo], sub_w, start, lo, hi, max_iter, tol, steps_fixed, atol[todo])
-            n_iter[todo] += nit
-            n_trials[todo] += 1
-            better = cost < best_cost[todo]
-            bi = todo[better]
-            best_s[bi], best_cost[bi], best_conv[bi] = s[better], cost[better], conv[better]
+            for c in range(0, todo.size, self.chunk):
+                idx = todo[c:c + self.chunk]
+                if table is None:
+                    weights = lambda t, _P=P[idx]: _P  # noqa: E731
+                else:
+                    weights = lambda t, _n=idx.size: np.broadcast_to(table[min(t, steps_fixed)], (_n, dc))  # noqa: E731
+                s, cost, conv, nit = self._search(cols, x[idx], weights, start[c:c + self.chunk], lo, hi,
+                                                  max_iter, tol, steps_fixed, atol[idx])
+                n_iter[idx] += nit
+                n_trials[idx] += 1
+                better = cost < best_cost[idx]
+                bi = idx[better]
+                best_s[bi], best_cost[bi], best_conv[bi] = s[better], cost[better], conv[better]
             todo = todo[best_cost[todo] > threshold[todo]]
         return best_s, best_cost, best_conv, n_iter, n_trials
 
