@@ -68,7 +68,7 @@ __all__ = [
     "DIP_PER_PIP",
     "THUMB_PRONATION_DEG",
     "HandModel",
-    "segment_id",
+    "segment_index",
 ]
 
 FINGERS = ("thumb", "index", "middle", "ring", "little")
@@ -128,8 +128,8 @@ _LIMITS_DEG = {
 }
 
 
-def segment_id(finger, k):
-    """Segment index (0 = palm) of segment ``k`` (0, 1, 2 = proximal to distal) of ``finger``."""
+def segment_index(finger, k):
+    """Index (0 = palm) of segment ``k`` (0, 1, 2 = proximal to distal) of ``finger``; its rendered id is the index + 1."""
     return 1 + 3 * FINGERS.index(finger) + int(k)
 
 

@@ -1,0 +1,256 @@
+"""Synthetic postures, trajectories and rendered stereo pairs with ground truth.
+
+* :func:`random_postures`: uniform within the joint limits, optionally coupled
+  (DIP = 2/3 PIP, thumb IP = MCP; :meth:`HandModel.couple`).
+* :data:`GESTURES`: named postures (coupled, within limits).
+* :func:`smooth_trajectory`: smooth random motion for video: key postures
+  (random or gestures) every 0.6–1.4 s, joined per joint by monotone cubic
+  (PCHIP) interpolation, so the path stays inside the limits and honours the
+  coupling.
+* :func:`render_stereo`: both views of a rig plus the label of the frame.
+
+Visibility of a fingertip in a view (:func:`fingertip_visibility`): the tip
+projects inside the image and, within one pixel of its projection, some
+pixel shows either the tip's own distal segment at the tip's depth (within
+``tol_m``) or something farther away than the tip (background included), so
+that nothing covers the tip along that line of sight.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+from .hand import FINGERS, JOINT_NAMES, N_JOINTS, HandModel, segment_index
+
+__all__ = [
+    "GESTURES",
+    "random_postures",
+    "smooth_trajectory",
+    "render_stereo",
+    "render_stereo_views",
+    "fingertip_visibility",
+    "label_to_json",
+    "gesture",
+]
+
+_HAND = HandModel()
+
+
+def gesture(**joints):
+    """A coupled (20,) posture from ``joint_name=degrees`` (missing joints 0).
+
+    Finger shortcuts: ``<finger>=(abd, mcp, pip)`` sets a finger's MCP
+    abduction and flexion and its PIP (DIP follows by coupling);
+    ``thumb=(cmc_abd, cmc_flex, mcp)`` likewise (IP follows).
+    """
+    a = np.zeros(N_JOINTS)
+    for key, val in joints.items():
+        if key in FINGERS:
+            d = FINGERS.index(key)
+            a[4 * d : 4 * d + 3] = val
+        else:
+            a[JOINT_NAMES.index(key)] = val
+    return _HAND.couple(a)
+
+
+_FIST_FINGER = (0.0, 90.0, 100.0)
+_THUMB_OVER = (30.0, 45.0, 45.0)
+
+GESTURES = {
+    "open": gesture(),
+    "spread": gesture(thumb=(10.0, -20.0, 0.0), index=(15.0, 0, 0), middle=(8.0, 0, 0), ring=(15.0, 0, 0), little=(15.0, 0, 0)),
+    "relaxed": gesture(thumb=(15.0, 10.0, 15.0), index=(0, 20.0, 25.0), middle=(0, 25.0, 30.0), ring=(0, 30.0, 35.0), little=(0, 35.0, 40.0)),
+    "fist": gesture(thumb=_THUMB_OVER, index=_FIST_FINGER, middle=_FIST_FINGER, ring=_FIST_FINGER, little=_FIST_FINGER),
+    "point": gesture(thumb=_THUMB_OVER, index=(0, 0, 0), middle=_FIST_FINGER, ring=_FIST_FINGER, little=_FIST_FINGER),
+    "victory": gesture(thumb=_THUMB_OVER, index=(12.0, 0, 0), middle=(12.0, 0, 0), ring=_FIST_FINGER, little=_FIST_FINGER),
+    "pinch": gesture(thumb=(26.0, 27.0, 23.0), index=(2.0, 46.0, 49.0), middle=(0, 30.0, 40.0), ring=(0, 35.0, 45.0), little=(0, 40.0, 50.0)),
+    "ok": gesture(thumb=(26.0, 27.0, 23.0), index=(2.0, 46.0, 49.0), middle=(5.0, 5.0, 5.0), ring=(8.0, 5.0, 5.0), little=(12.0, 5.0, 5.0)),
+    "thumbs_up": gesture(thumb=(20.0, -15.0, 0.0), index=_FIST_FINGER, middle=_FIST_FINGER, ring=_FIST_FINGER, little=_FIST_FINGER),
+}
+
+
+def random_postures(n, rng, coupled=True, hand=None):
+    """Random postures, uniform within the joint limits.
+
+    Parameters
+    ----------
+    n : int
+    rng : numpy.random.Generator
+    coupled : bool
+        Apply :meth:`HandModel.couple` (the DIP and thumb-IP angles then
+        follow PIP and thumb MCP instead of being drawn).
+    hand : HandModel, optional
+
+    Returns
+    -------
+    ndarray, shape (n, 20)
+        Degrees.
+    """
+    hand = hand or _HAND
+    lo, hi = hand.limits_deg[:, 0], hand.limits_deg[:, 1]
+    a = rng.uniform(lo, hi, size=(int(n), N_JOINTS))
+    return hand.couple(a) if coupled else a
+
+
+def smooth_trajectory(n_frames, rng, fps=30.0, hand=None, p_gesture=0.35, key_interval_s=(0.6, 1.4)):
+    """A smooth random posture sequence for video.
+
+    Parameters
+    ----------
+    n_frames : int
+    rng : numpy.random.Generator
+    fps : float
+        Frames per second (sets how many frames lie between key postures).
+    hand : HandModel, optional
+    p_gesture : float
+        Probability that a key posture is a named gesture (with ±5° noise)
+        rather than a uniform random posture.
+    key_interval_s : (float, float)
+        Range of the time between key postures, seconds.
+
+    Returns
+    -------
+    ndarray, shape (n_frames, 20)
+        Degrees; coupled and within the limits at every frame.
+    """
+    hand = hand or _HAND
+    n_frames = int(n_frames)
+    if n_frames <= 0:
+        return np.zeros((0, N_JOINTS))
+    duration = (n_frames - 1) / float(fps)
+    times = [0.0]
+    while times[-1] < duration:
+        times.append(times[-1] + rng.uniform(*key_interval_s))
+    names = sorted(GESTURES)
+    keys = []
+    for _ in times:
+        if rng.random() < p_gesture:
+            g = GESTURES[names[rng.integers(len(names))]]
+            keys.append(hand.clip(hand.couple(g + rng.normal(0.0, 5.0, N_JOINTS))))
+        else:
+            keys.append(random_postures(1, rng, coupled=True, hand=hand)[0])
+    t = np.arange(n_frames) / float(fps)
+    if len(times) == 1:
+        path = np.repeat(np.asarray(keys), n_frames, axis=0)
+    else:
+        path = PchipInterpolator(np.asarray(times), np.asarray(keys), axis=0)(t)
+    return hand.clip(hand.couple(path))
+
+
+def fingertip_visibility(tips_view, pixels, ids, depth, tol_m=0.004, radius_px=1):
+    """Per-fingertip visibility from a view's id and depth buffers.
+
+    Parameters
+    ----------
+    tips_view : array_like, shape (5, 3)
+        Fingertips in this view's camera frame, metres.
+    pixels : array_like, shape (5, 2)
+        Their projections ``(u, v)`` in this view.
+    ids, depth : ndarray, shape (H, W)
+        Rendered segment ids and depth (camera Z, metres, ``inf`` background).
+    tol_m : float
+        Depth tolerance, metres.
+    radius_px : int
+        Half-size of the square neighbourhood searched around the pixel.
+
+    Returns
+    -------
+    ndarray, shape (5,) bool
+    """
+    h, w = ids.shape
+    vis = np.zeros(5, bool)
+    for d, f in enumerate(FINGERS):
+        u, v = np.rint(pixels[d]).astype(int)
+        z = float(tips_view[d][2])
+        if not (0 <= u < w and 0 <= v < h) or z <= 0:
+            continue
+        ys, xs = slice(max(v - radius_px, 0), v + radius_px + 1), slice(max(u - radius_px, 0), u + radius_px + 1)
+        win_id, win_z = ids[ys, xs], depth[ys, xs]
+        own = (win_id == segment_index(f, 2) + 1) & (np.abs(win_z - z) <= tol_m)
+        vis[d] = bool(np.any(own | (win_z > z + tol_m)))
+    return vis
+
+
+def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, rng=None):
+    """Render both views and the label; returns :class:`~grefit.render.RenderOutput` objects.
+
+    Parameters
+    ----------
+    angles_deg : array_like, shape (20,)
+        Degrees, used as given.
+    rig : StereoRig
+    palm_pose : PalmPose
+    style : RenderStyle, optional
+    renderer : Renderer, optional
+        Reused if given (one is created, with the process's shared GL context, otherwise).
+    rng : numpy.random.Generator, optional
+        Sensor-noise source.
+
+    Returns
+    -------
+    left, right : RenderOutput
+    label : dict
+        See :func:`render_stereo`.
+    """
+    from .render import Renderer
+
+    renderer = renderer or Renderer(*rig.image_size)
+    angles = np.asarray(angles_deg, dtype=float).reshape(N_JOINTS)
+    left = renderer.render(angles, rig, "left", palm_pose, style, rng=rng)
+    right = renderer.render(angles, rig, "right", palm_pose, style, rng=rng)
+    tips_hand = renderer.hand.fingertips(angles)
+    tips_cam = palm_pose.apply(tips_hand)
+    px_l, px_r = rig.project(tips_cam, "left"), rig.project(tips_cam, "right")
+    label = {
+        "angles_deg": angles.copy(),
+        "fingertips_cam": tips_cam,
+        "fingertips_hand": tips_hand,
+        "pixels_left": px_l,
+        "pixels_right": px_r,
+        "visible": fingertip_visibility(tips_cam, px_l, left.ids, left.depth),
+        "visible_right": fingertip_visibility(rig.to_view(tips_cam, "right"), px_r, right.ids, right.depth),
+        "palm_pose": {"R": palm_pose.R.copy(), "t": palm_pose.t.copy()},
+    }
+    return left, right, label
+
+
+def render_stereo(angles_deg, rig, palm_pose, style=None, renderer=None, rng=None):
+    """Render a stereo pair with its ground truth.
+
+    Parameters
+    ----------
+    angles_deg : array_like, shape (20,)
+        Joint angles, degrees (used as given).
+    rig : StereoRig
+    palm_pose : PalmPose
+        Hand frame -> left camera frame.
+    style : RenderStyle, optional
+    renderer : Renderer, optional
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    left_rgb, right_rgb : ndarray, shape (H, W, 3) uint8
+    label : dict
+        ``angles_deg`` (20,) degrees; ``fingertips_cam`` (5, 3) metres,
+        left camera frame; ``fingertips_hand`` (5, 3) metres, hand frame;
+        ``pixels_left``, ``pixels_right`` (5, 2) pixels (``cv2.projectPoints``);
+        ``visible``, ``visible_right`` (5,) bool; ``palm_pose``
+        ``{"R": (3, 3), "t": (3,)}`` hand -> left camera.
+    """
+    left, right, label = render_stereo_views(angles_deg, rig, palm_pose, style, renderer, rng)
+    return left.rgb, right.rgb, label
+
+
+def label_to_json(label, frame=None):
+    """A label dict with arrays turned into (rounded) lists, ready for ``json.dump``."""
+    out = {} if frame is None else {"frame": int(frame)}
+    for k, v in label.items():
+        if isinstance(v, dict):
+            out[k] = {kk: np.asarray(vv).round(7).tolist() for kk, vv in v.items()}
+        elif isinstance(v, np.ndarray) and v.dtype == bool:
+            out[k] = v.tolist()
+        else:
+            out[k] = np.asarray(v).round(7).tolist() if isinstance(v, np.ndarray) else v
+    return out

@@ -1,0 +1,105 @@
+"""Video files: mp4 (``mp4v``) writing with an atomic rename, and reading back.
+
+Frames are RGB ``(H, W, 3) uint8`` at this module's boundary (OpenCV's BGR
+order stays inside).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+__all__ = ["VideoSink", "read_video", "count_frames"]
+
+
+class VideoSink:
+    """Write RGB frames to an mp4 file; the file appears only on a clean :meth:`close`.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination ``.mp4`` (an existing file is replaced on success).
+    fps : float
+        Frame rate.
+    size : (int, int)
+        ``(width, height)`` of every frame.
+
+    Use as a context manager: on an exception the partial file is removed
+    and ``path`` is left untouched.
+    """
+
+    def __init__(self, path, fps, size):
+        self.path = Path(path)
+        self.size = (int(size[0]), int(size[1]))
+        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
+        os.close(fd)
+        self._writer = cv2.VideoWriter(self._tmp, cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), self.size)
+        if not self._writer.isOpened():
+            os.unlink(self._tmp)
+            raise OSError(f"cannot open an mp4v video writer for {self.path}")
+        self.n_frames = 0
+
+    def write(self, rgb):
+        """Append one frame, (H, W, 3) uint8 RGB."""
+        rgb = np.asarray(rgb)
+        if rgb.shape != (self.size[1], self.size[0], 3) or rgb.dtype != np.uint8:
+            raise ValueError(f"frame must be ({self.size[1]}, {self.size[0]}, 3) uint8, got {rgb.shape} {rgb.dtype}")
+        self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        self.n_frames += 1
+
+    def close(self):
+        """Finish the file and move it into place."""
+        self._writer.release()
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self._tmp, 0o666 & ~umask)
+        os.replace(self._tmp, self.path)
+
+    def abort(self):
+        """Drop the partial file."""
+        self._writer.release()
+        if os.path.exists(self._tmp):
+            os.unlink(self._tmp)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+
+def read_video(path):
+    """Yield the frames of a video file as RGB (H, W, 3) uint8.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        Missing file, or one OpenCV cannot open as video.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"video not found: {path}")
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise ValueError(f"cannot read video: {path}")
+    try:
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    finally:
+        cap.release()
+
+
+def count_frames(path):
+    """Number of frames decoded from a video file (by reading them all)."""
+    return sum(1 for _ in read_video(path))
