@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import NamedTuple
@@ -67,6 +68,16 @@ def atomic_write(path, write):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _cv_message(e):
+    """The informative part of an OpenCV parse error, on one line."""
+    cause = e.__cause__ or e.__context__ or e
+    text = " ".join(str(cause).split())
+    m = re.search(r"\((\d+)\): (.*?)'?$", text)
+    if m:
+        return f"line {m.group(1)}: {m.group(2)}"
+    return text[-160:] if text else type(e).__name__
 
 
 def _skew(t):
@@ -296,20 +307,21 @@ class StereoRig:
             raise FileNotFoundError(f"rig file not found: {path}")
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-        except cv2.error as e:
-            msg = str(e).strip().splitlines()[-1] if str(e).strip() else "parse error"
-            raise ValueError(f"{path}: not an OpenCV FileStorage YAML file ({msg})") from None
+        except (cv2.error, SystemError) as e:
+            raise ValueError(f"{path}: not an OpenCV FileStorage YAML file ({_cv_message(e)})") from None
         try:
-            if not fs.isOpened():
+            if not fs.isOpened() or not fs.root().isMap():
                 raise ValueError(f"{path}: not an OpenCV FileStorage YAML file")
             vals = {}
             for name in ("K1", "D1", "K2", "D2", "R", "T"):
                 node = fs.getNode(name)
-                m = node.mat() if not node.empty() else None
+                m = node.mat() if node.isMap() else None
                 if m is None:
                     raise ValueError(f"{path}: missing or non-matrix field {name}")
                 vals[name] = m
             size = cls._read_size(fs, path)
+        except (cv2.error, SystemError) as e:
+            raise ValueError(f"{path}: malformed FileStorage ({_cv_message(e)})") from None
         finally:
             fs.release()
         try:
@@ -320,7 +332,7 @@ class StereoRig:
     @staticmethod
     def _read_size(fs, path):
         w, h = fs.getNode("image_width"), fs.getNode("image_height")
-        if not w.empty() and not h.empty():
+        if w.isInt() and h.isInt():
             return int(w.real()), int(h.real())
         node = fs.getNode("image_size")
         if not node.empty():

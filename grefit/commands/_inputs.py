@@ -1,0 +1,139 @@
+"""Reading the user's files for the ``grefit`` commands: one-line errors (UsageError)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from psom._cli import UsageError
+
+from ..hand import FINGERS, JOINT_NAMES, N_JOINTS, HandModel
+
+
+def load_rig(path=None):
+    """The rig at ``path`` (default ``data/rig.yaml``); bad files raise UsageError."""
+    from ..rig import DEFAULT_RIG_PATH, StereoRig
+
+    try:
+        return StereoRig.load(path or DEFAULT_RIG_PATH)
+    except (OSError, ValueError) as e:
+        raise UsageError(f"rig: {e}") from None
+
+
+def load_palm_pose(path=None):
+    """The palm pose at ``path`` (default ``data/palm_pose.json``); bad files raise UsageError."""
+    from ..rig import DEFAULT_PALM_POSE_PATH, PalmPose
+
+    try:
+        return PalmPose.load(path or DEFAULT_PALM_POSE_PATH)
+    except (OSError, ValueError) as e:
+        raise UsageError(f"palm pose: {e}") from None
+
+
+def _looks_like_joint(key):
+    return isinstance(key, str) and any(key.startswith(f + "_") for f in FINGERS)
+
+
+def posture_from_mapping(mapping, where, hand=None):
+    """One (20,) posture from ``{joint name: degrees}``.
+
+    Missing joints are 0. Keys that start with a finger name (``index_…``)
+    must be joint names (an unknown one is an error naming it); other keys
+    (``name``, ``comment``, …) are ignored. Values must be finite numbers
+    within the joint limits.
+    """
+    hand = hand or HandModel()
+    if not isinstance(mapping, dict):
+        raise UsageError(f"{where}: expected an object mapping joint names to degrees")
+    unknown = sorted(k for k in mapping if _looks_like_joint(k) and k not in JOINT_NAMES)
+    if unknown:
+        raise UsageError(f"{where}: unknown joint name(s): {', '.join(unknown)}")
+    a = np.zeros(N_JOINTS)
+    for j, name in enumerate(JOINT_NAMES):
+        if name in mapping:
+            v = mapping[name]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise UsageError(f"{where}: {name} must be a finite number of degrees, got {v!r}")
+            a[j] = float(v)
+    check_limits(a, where, hand)
+    return a
+
+
+def check_limits(a, where, hand):
+    """UsageError naming the first joint of ``a`` (20,) outside its limits."""
+    lo, hi = hand.limits_deg[:, 0], hand.limits_deg[:, 1]
+    bad = np.flatnonzero((a < lo - 1e-9) | (a > hi + 1e-9))
+    if len(bad):
+        j = bad[0]
+        raise UsageError(
+            f"{where}: {JOINT_NAMES[j]} = {a[j]:g} deg is outside its limits [{lo[j]:g}, {hi[j]:g}]"
+        )
+
+
+def load_postures_json(path, hand=None):
+    """(N, 20) degrees from a JSON list of ``{joint name: degrees}`` objects."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UsageError(f"postures file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise UsageError(f"cannot read postures file {path}: {e}") from None
+    except json.JSONDecodeError as e:
+        raise UsageError(f"{path}: invalid JSON ({e})") from None
+    if not isinstance(data, list) or not data:
+        raise UsageError(f"{path}: expected a non-empty JSON list of posture objects")
+    return np.stack([posture_from_mapping(p, f"{path}: posture {i}", hand) for i, p in enumerate(data)])
+
+
+def load_angles_csv(path, hand=None):
+    """Frames and (N, 20) degrees from a CSV with a ``frame`` column and the 20 joint columns.
+
+    Rows are returned sorted by ``frame``.
+    """
+    path = Path(path)
+    hand = hand or HandModel()
+    try:
+        with open(path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            header = [h.strip() for h in (reader.fieldnames or [])]
+            rows = list(reader)
+    except FileNotFoundError:
+        raise UsageError(f"angles file not found: {path}") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise UsageError(f"cannot read angles CSV {path}: {e}") from None
+    missing = [c for c in ("frame",) + JOINT_NAMES if c not in header]
+    unknown = [c for c in header if c not in ("frame",) + JOINT_NAMES]
+    if unknown:
+        raise UsageError(f"{path}: unknown column(s): {', '.join(unknown)}")
+    if missing:
+        raise UsageError(f"{path}: missing column(s): {', '.join(missing)}")
+    if not rows:
+        raise UsageError(f"{path}: no rows")
+    frames, angles = [], np.zeros((len(rows), N_JOINTS))
+    for i, row in enumerate(rows):
+        row = {(k or "").strip(): v for k, v in row.items()}
+        where = f"{path}: row {i + 2}"
+        try:
+            frames.append(int(float(row["frame"])))
+            angles[i] = [float(row[n]) for n in JOINT_NAMES]
+        except (TypeError, ValueError):
+            raise UsageError(f"{where}: non-numeric value") from None
+        if not np.all(np.isfinite(angles[i])):
+            raise UsageError(f"{where}: non-finite angle")
+        check_limits(angles[i], where, hand)
+    order = np.argsort(frames, kind="stable")
+    return np.asarray(frames)[order], angles[order]
+
+
+def check_writable(paths, force):
+    """UsageError if any path exists (unless ``force``) or is a directory."""
+    for p in map(Path, paths):
+        if p.is_dir():
+            raise UsageError(f"{p} is a directory")
+        if p.exists() and not force:
+            raise UsageError(f"{p} exists (use --force to overwrite)")

@@ -1,0 +1,56 @@
+"""``grefit hand``: the kinematic hand model, as text or JSON; optional mesh export."""
+
+from __future__ import annotations
+
+import json
+
+from psom._cli import UsageError
+
+
+def add_arguments(p):
+    p.add_argument("--json", action="store_true", help="print joints, limits and segment lengths as JSON")
+    p.add_argument("--hand-length", type=float, default=185.0, metavar="MM", help="hand length in mm (default 185)")
+    p.add_argument("--export", metavar="MESH", help="also write the posed mesh (.glb or .obj)")
+    p.add_argument("--gesture", default="open", metavar="NAME", help="posture of the exported mesh (default open)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --export file")
+
+
+def run(args):
+    from ..hand import HandModel
+
+    if not (args.hand_length > 0):
+        raise UsageError(f"--hand-length must be positive, got {args.hand_length:g}")
+    hand = HandModel(args.hand_length)
+    desc = hand.describe()
+    if args.export:
+        _export(args, hand)
+    if args.json:
+        print(json.dumps(desc, indent=2))
+        return 0
+    print(f"kinematic hand, length {hand.hand_length_mm:g} mm: 16 segments, 20 joints (degrees)")
+    for j in desc["joints"]:
+        print(f"  {j['name']:<18} {j['min_deg']:7.1f} .. {j['max_deg']:6.1f}")
+    print("segment lengths (mm):")
+    for f, segs in desc["segments"].items():
+        print(f"  {f:<7} " + "  ".join(f"{k} {v * 1000:.1f}" for k, v in segs.items()))
+    c = desc["coupling"]
+    print(f"coupling: DIP = {c['dip_per_pip']:.3f} x PIP, thumb IP = {c['thumb_ip_per_mcp']:g} x MCP")
+    return 0
+
+
+def _export(args, hand):
+    from pathlib import Path
+
+    from ..mesh import export_mesh
+    from ..synth import GESTURES
+    from ._inputs import check_writable
+
+    if args.gesture not in GESTURES:
+        raise UsageError(f"unknown gesture {args.gesture!r}; known: {', '.join(sorted(GESTURES))}")
+    path = Path(args.export)
+    if path.suffix.lower() not in (".glb", ".obj"):
+        raise UsageError(f"--export must end in .glb or .obj, got {path.name!r}")
+    if not path.parent.is_dir():
+        raise UsageError(f"folder does not exist: {path.parent}")
+    check_writable([path], args.force)
+    export_mesh(path, GESTURES[args.gesture], hand=hand)

@@ -1,0 +1,101 @@
+"""``grefit synth OUT_DIR``: synthetic stereo video with per-frame ground truth.
+
+Writes ``left.mp4``, ``right.mp4`` (mp4v), ``rig.yaml`` (the rig used) and
+``labels.json`` (:func:`grefit.synth.render_stereo` labels, one per frame),
+each atomically; existing files are kept unless ``--force``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from psom._cli import UsageError
+
+OUTPUTS = ("left.mp4", "right.mp4", "rig.yaml", "labels.json")
+
+
+def add_arguments(p):
+    p.add_argument("out_dir", metavar="OUT_DIR", help="output folder (created if missing)")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="number of frames (default 60; not with --postures)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--rig", metavar="RIG.yaml", help="stereo rig, OpenCV FileStorage YAML (default data/rig.yaml)")
+    p.add_argument("--postures", metavar="POSTURES.json",
+                   help="JSON list of {joint name: degrees} objects, one frame each (missing joints are 0)")
+    p.add_argument("--fps", type=float, default=30.0, metavar="F", help="frame rate (default 30)")
+    p.add_argument("--palm", metavar="PALM.json", help="palm pose hand -> left camera (default data/palm_pose.json)")
+    p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="background (default plain)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="sensor noise sigma, 8-bit units (default 0)")
+    p.add_argument("--blur", type=float, default=0.0, metavar="SIGMA", help="blur sigma, pixels (default 0)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+
+
+def _postures(args):
+    from ..synth import smooth_trajectory
+    from ._inputs import load_postures_json
+
+    if args.postures:
+        if args.frames is not None:
+            raise UsageError("give either --frames or --postures (one frame per posture), not both")
+        return load_postures_json(args.postures)
+    n = 60 if args.frames is None else args.frames
+    if n <= 0:
+        raise UsageError(f"--frames must be positive, got {n}")
+    return smooth_trajectory(n, np.random.default_rng(args.seed), fps=args.fps)
+
+
+def run(args):
+    from tqdm import tqdm
+
+    from ..hand import FINGERS, JOINT_NAMES
+    from ..render import Renderer, RenderError, RenderStyle
+    from ..rig import atomic_write
+    from ..synth import label_to_json, render_stereo
+    from ..video import VideoSink
+    from ._inputs import check_writable, load_palm_pose, load_rig
+
+    if not (args.fps > 0):
+        raise UsageError(f"--fps must be positive, got {args.fps:g}")
+    if args.noise < 0 or args.blur < 0:
+        raise UsageError("--noise and --blur must not be negative")
+    out = Path(args.out_dir)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out} exists and is not a folder")
+    rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
+    angles = _postures(args)
+    check_writable([out / name for name in OUTPUTS], args.force)
+    out.mkdir(parents=True, exist_ok=True)
+    style = RenderStyle(background=args.background, noise_sigma=args.noise, blur_sigma=args.blur, seed=args.seed)
+    rng = np.random.default_rng(args.seed + 1)
+    try:
+        renderer = Renderer(*rig.image_size)
+    except RenderError as e:
+        raise UsageError(str(e)) from None
+    labels = []
+    with VideoSink(out / "left.mp4", args.fps, rig.image_size) as left, \
+            VideoSink(out / "right.mp4", args.fps, rig.image_size) as right:
+        for i, a in enumerate(tqdm(angles, desc="synth", unit="frame", mininterval=0.5)):
+            lrgb, rrgb, label = render_stereo(a, rig, palm, style, renderer, rng)
+            left.write(lrgb)
+            right.write(rrgb)
+            labels.append(label_to_json(label, frame=i))
+    rig.save(out / "rig.yaml")
+    doc = {
+        "format": "grefit-labels-1",
+        "n_frames": len(labels),
+        "fps": args.fps,
+        "seed": args.seed,
+        "rig": "rig.yaml",
+        "videos": {"left": "left.mp4", "right": "right.mp4"},
+        "joint_names": list(JOINT_NAMES),
+        "fingers": list(FINGERS),
+        "units": {"angles": "degrees", "lengths": "metres, left camera frame unless noted", "pixels": "OpenCV (u, v)"},
+        "fingertip": "far end of the distal segment on its axis (its surface pole), grefit.hand",
+        "frames": labels,
+    }
+    text = json.dumps(doc, separators=(",", ":"))
+    atomic_write(out / "labels.json", lambda tmp: Path(tmp).write_text(text))
+    print(f"wrote {len(labels)} frames to {out}/ ({', '.join(OUTPUTS)})")
+    return 0
