@@ -1,0 +1,429 @@
+"""Local stereo at the fingertips: disparity by template matching, 3-D tips.
+
+For each fingertip detected in the left image the local disparity is
+measured along its epipolar line (Nölker & Ritter: "the local stereo
+disparity around the five finger tips"):
+
+1. The tip pixel is mapped into the rectified left image (``cv2.stereoRectify``
+   of the rig).  Only the rows and columns a match needs are rectified
+   (``cv2.remap`` on sub-maps); a rig whose rectification is the identity
+   (the default rig) is read directly.
+2. A template around the tip is matched along the same rows of the rectified
+   right image over the disparities of the working depth range by weighted
+   zero-mean normalised cross-correlation (the score of ``cv2.matchTemplate``'s
+   ``TM_CCOEFF_NORMED`` with a weight mask), all tips of a batch at once
+   through FFTs along the rows.
+3. Sub-pixel refinement: a parabola through the score peak, then Gauss-Newton
+   steps of a 1-D Lucas-Kanade alignment with gain and bias, the band shifted
+   by the Fourier shift theorem (no interpolation bias towards whole pixels).
+4. Left-right check: the matched right patch is matched back along the left
+   rows; the back disparity must agree within ``lr_tol`` pixels.
+5. Triangulation through ``Q``, then from the rectified back into the left
+   camera frame (``R1ᵀ``); :func:`to_hand` moves points into the hand frame.
+
+Occlusion edges.  A fingertip sits on the boundary between the finger and
+whatever lies behind it, so a template centred on it is partly background,
+and the background has another disparity.  The template is therefore weighted
+by adaptive support weights (Yoon & Kweon 2006): a pixel counts by its colour
+similarity to the finger, sampled ``inset`` pixels inside the tip, and by its
+distance from the tip, so background pixels of another colour hardly count.
+"Inside" is the image direction from the tip towards the rest of the hand,
+given per tip (the pipeline passes the projected palm centre), else the
+direction towards the colours unlike the template's border.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import scipy.fft as sfft
+
+__all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera"]
+
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+@dataclass
+class StereoMeasurement:
+    """What :meth:`TipStereo.measure` returns (a batch axis B, then the tips).
+
+    Attributes
+    ----------
+    points_cam : (B, n, 3) float
+        Fingertips in the left camera frame, metres; NaN where not ok.
+    disparity : (B, n) float
+        Rectified disparity, pixels (NaN where not measured).
+    score : (B, n) float
+        Peak weighted normalised correlation of the match (NaN: not measured).
+    lr_error : (B, n) float
+        Disagreement of the left-right check, pixels.
+    ok : (B, n) bool
+        A disparity passed the checks (texture, score, left-right, range).
+    confidence : (B, n) float in [0, 1]
+        0 where not ok; else grows with the score and the match's distinctness.
+    rectified_px : (B, n, 2) float
+        The tips in the rectified left image.
+    """
+
+    points_cam: np.ndarray
+    disparity: np.ndarray
+    score: np.ndarray
+    lr_error: np.ndarray
+    ok: np.ndarray
+    confidence: np.ndarray
+    rectified_px: np.ndarray
+
+
+def to_hand(points_cam, palm_pose):
+    """Left-camera points (..., 3) -> hand frame (..., 3): ``R^T (X - t)``."""
+    P = np.asarray(points_cam, dtype=np.float64)
+    return (P - palm_pose.t) @ palm_pose.R
+
+
+def to_camera(points_hand, palm_pose):
+    """Hand-frame points (..., 3) -> left camera frame (..., 3): ``R X + t``."""
+    P = np.asarray(points_hand, dtype=np.float64)
+    return P @ palm_pose.R.T + palm_pose.t
+
+
+def depth_range_for(palm_pose, reach=0.22, near=0.08):
+    """Depths (near, far) in metres that a hand at ``palm_pose`` can occupy.
+
+    ``reach``: the farthest any fingertip gets from the wrist (a 185 mm hand
+    reaches about 0.19 m), so the hand lies within that distance of the palm
+    placement's depth; never nearer than ``near``.
+    """
+    z = float(palm_pose.t[2])
+    return max(near, z - reach), z + reach
+
+
+class TipStereo:
+    """Local disparity measurement at given left-image points.
+
+    Parameters
+    ----------
+    rig : grefit.rig.StereoRig
+    half : int
+        Template half size: templates are ``(2 half + 1)`` pixels square.
+    depth_range : (float, float)
+        Nearest and farthest depth searched, metres.
+    lr_tol : float
+        Left-right check tolerance, pixels.
+    min_score : float
+        Least peak correlation accepted.
+    color_sigma : float or None
+        Colour scale of the support weights (RGB units); ``None``: plain
+        Gaussian weights.
+    inset : float
+        How far inside the tip (pixels, along the inward direction) the
+        finger's reference colour is sampled.
+    lk_iter : int
+        Lucas-Kanade refinement steps (0: parabola only).
+    min_texture : float
+        Least weighted grey-level standard deviation of a template; flatter
+        templates are not matched.
+    """
+
+    def __init__(self, rig, half=9, depth_range=(0.15, 1.5), lr_tol=1.0, min_score=0.6,
+                 color_sigma=30.0, inset=4.0, lk_iter=4, min_texture=2.0):
+        self.rig = rig
+        self.rect = rig.rectify()
+        P1, P2 = self.rect.P1, self.rect.P2
+        self.fB = float(-P2[0, 3])  # f * baseline
+        if self.fB <= 0:
+            raise ValueError("the rig's right camera must lie to the right of the left one (rectified)")
+        self.doff = float(P1[0, 2] - P2[0, 2])  # principal-point disparity offset (0 with CALIB_ZERO_DISPARITY)
+        self.half = int(half)
+        if self.half < 2:
+            raise ValueError(f"half must be >= 2, got {half!r}")
+        zmin, zmax = (float(v) for v in depth_range)
+        if not 0 < zmin < zmax:
+            raise ValueError(f"depth_range must be 0 < near < far, got {depth_range!r}")
+        self.depth_range = (zmin, zmax)
+        self.d_lo = int(np.floor(max(0.0, self.fB / zmax + self.doff))) - 2
+        self.d_hi = int(np.ceil(self.fB / zmin + self.doff)) + 2
+        self.lr_tol = float(lr_tol)
+        self.min_score = float(min_score)
+        self.color_sigma = None if color_sigma is None else float(color_sigma)
+        self.inset = float(inset)
+        self.lk_iter = int(lk_iter)
+        self.min_texture = float(min_texture)
+        self.width, self.height = rig.image_size
+        n = 2 * self.half + 1
+        self.n = n
+        self.band_width = min(self.width, n + (self.d_hi - self.d_lo))
+        # circular correlation is exact at the valid positions once nfft >= band width
+        self.nfft = sfft.next_fast_len(self.band_width, real=True)
+        self._maps = {"left": self.rect.map_left, "right": self.rect.map_right}
+        self.identity = all(self._is_identity(m) for m in self._maps.values())
+        self.Q = self.rect.Q
+        self.R1 = self.rect.R1
+        k = self.half
+        yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+        self._xx, self._yy = xx.astype(np.float32), yy.astype(np.float32)
+        self._gauss = np.exp(-(xx ** 2 + yy ** 2) / (2.0 * (0.6 * k) ** 2)).astype(np.float32)
+        self._border = np.zeros((n, n), bool)
+        self._border[[0, -1], :] = True
+        self._border[:, [0, -1]] = True
+
+    def _is_identity(self, maps):
+        mx, my = maps
+        h, w = mx.shape
+        gx = np.arange(w, dtype=np.float32)[None, :]
+        gy = np.arange(h, dtype=np.float32)[:, None]
+        return float(np.abs(mx - gx).max()) < 1e-3 and float(np.abs(my - gy).max()) < 1e-3
+
+    # -- geometry -------------------------------------------------------------
+
+    def rectify_points(self, px_left):
+        """Left-image pixels (N, 2) -> rectified left pixels (N, 2)."""
+        p = np.asarray(px_left, dtype=np.float64).reshape(-1, 1, 2)
+        if p.shape[0] == 0:
+            return np.zeros((0, 2))
+        if self.identity:
+            return p.reshape(-1, 2).copy()
+        out = cv2.undistortPoints(p, self.rig.K1, self.rig.D1, R=self.R1, P=self.rect.P1)
+        return out.reshape(-1, 2)
+
+    def triangulate(self, rect_px, disparity):
+        """Rectified left pixels (N, 2) and disparities (N,) -> left camera frame points (N, 3)."""
+        x = np.asarray(rect_px, dtype=np.float64).reshape(-1, 2)
+        d = np.asarray(disparity, dtype=np.float64).reshape(-1)
+        h = np.c_[x, d, np.ones_like(d)] @ self.Q.T
+        Xr = h[:, :3] / h[:, 3:4]
+        return Xr @ self.R1  # R1 rotates camera -> rectified: X_cam = R1^T X_rect
+
+    def disparity_of(self, points_cam):
+        """Expected rectified disparity (N,) of left-camera points (N, 3)."""
+        P = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3) @ self.R1.T
+        return self.fB / P[:, 2] + self.doff
+
+    # -- measurement ----------------------------------------------------------
+
+    def measure(self, left_rgb, right_rgb, tips_left_px, valid=None, inward_px=None):
+        """Measure fingertips in one stereo pair or a batch of pairs.
+
+        Parameters
+        ----------
+        left_rgb, right_rgb : (H, W, 3) or (B, H, W, 3) uint8
+            The (unrectified) camera images.
+        tips_left_px : (n, 2) or (B, n, 2) float
+            Tip pixels in the left image (x right, y down); NaN: none.
+        valid : (n,) or (B, n) bool, optional
+            Tips to measure (default: all finite ones).
+        inward_px : (2,), (B, 2) or (B, n, 2), optional
+            A left-image point towards which each tip's finger lies (e.g. the
+            projected palm centre); default: from the template's colours.
+
+        Returns
+        -------
+        StereoMeasurement (batch axis B, also for a single pair)
+        """
+        L = np.asarray(left_rgb)
+        Rimg = np.asarray(right_rgb)
+        if L.ndim == 3:
+            L, Rimg = L[None], Rimg[None]
+        if L.shape != Rimg.shape or L.ndim != 4 or L.shape[-1] != 3:
+            raise ValueError(f"left and right must be matching (H, W, 3) or (B, H, W, 3) images, got {L.shape} and {Rimg.shape}")
+        if (L.shape[2], L.shape[1]) != (self.width, self.height):
+            raise ValueError(f"images are {L.shape[2]}x{L.shape[1]} but the rig is {self.width}x{self.height}")
+        B = L.shape[0]
+        tips = np.asarray(tips_left_px, dtype=np.float64).reshape(B, -1, 2)
+        nt = tips.shape[1]
+        sel = np.all(np.isfinite(tips), axis=2)
+        if valid is not None:
+            sel &= np.broadcast_to(np.asarray(valid, dtype=bool).reshape(B, -1), (B, nt))
+        rect = np.full((B, nt, 2), np.nan)
+        rect[sel] = self.rectify_points(tips[sel])
+        inward = None
+        if inward_px is not None:
+            inw = np.asarray(inward_px, dtype=np.float64)
+            inw = np.broadcast_to(inw.reshape((1, 1, 2) if inw.size == 2 else (B, -1, 2)), (B, nt, 2))
+            inward = np.full((B, nt, 2), np.nan)
+            inward[sel] = self.rectify_points(inw[sel])
+        k, H, W = self.half, self.height, self.width
+        xi = np.where(sel, np.round(rect[..., 0]), 0).astype(int)
+        yi = np.where(sel, np.round(rect[..., 1]), 0).astype(int)
+        sel &= (yi >= k) & (yi < H - k) & (xi >= k) & (xi < W - k)
+        bidx, tidx = np.nonzero(sel)
+        out = StereoMeasurement(np.full((B, nt, 3), np.nan), np.full((B, nt), np.nan), np.full((B, nt), np.nan),
+                                np.full((B, nt), np.nan), np.zeros((B, nt), bool), np.zeros((B, nt)), rect)
+        if bidx.size == 0:
+            return out
+        d, score, lr, conf, ok = self._match(L, Rimg, bidx, xi[bidx, tidx], yi[bidx, tidx],
+                                             None if inward is None else inward[bidx, tidx] - rect[bidx, tidx])
+        out.disparity[bidx, tidx] = d
+        out.score[bidx, tidx] = score
+        out.lr_error[bidx, tidx] = lr
+        out.confidence[bidx, tidx] = conf
+        out.ok[bidx, tidx] = ok
+        good = out.ok
+        if np.any(good):
+            out.points_cam[good] = self.triangulate(rect[good], out.disparity[good])
+        return out
+
+    # -- internals ----------------------------------------------------------
+
+    def _gather(self, images, view, bidx, r0, c0, width):
+        """Rectified patches (T, n, width, 3) uint8: rows r0..r0+n, columns c0..c0+width."""
+        n = self.n
+        out = np.empty((bidx.size, n, width, 3), np.uint8)
+        if self.identity:
+            for j in range(bidx.size):
+                out[j] = images[bidx[j], r0[j]:r0[j] + n, c0[j]:c0[j] + width]
+        else:
+            mx, my = self._maps[view]
+            for j in range(bidx.size):
+                sl = (slice(r0[j], r0[j] + n), slice(c0[j], c0[j] + width))
+                out[j] = cv2.remap(images[bidx[j]], mx[sl], my[sl], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return out
+
+    def _support(self, tmpl_rgb, direction):
+        """Adaptive support weights (T, n, n) of the colour templates, normalised to sum 1."""
+        T = tmpl_rgb.shape[0]
+        k = self.half
+        g = np.broadcast_to(self._gauss, (T,) + self._gauss.shape)
+        if self.color_sigma is None:
+            w = g.copy()
+        else:
+            t = tmpl_rgb.astype(np.float32)
+            if direction is None:
+                direction = np.full((T, 2), np.nan)
+            direction = np.array(direction, dtype=np.float64)
+            lost = ~np.all(np.isfinite(direction), axis=1) | (np.hypot(direction[:, 0], direction[:, 1]) < 1e-6)
+            if np.any(lost):
+                # towards the colours unlike the border's median colour
+                bord = np.median(t[:, self._border], axis=1)  # (T, 3)
+                dist = np.linalg.norm(t - bord[:, None, None, :], axis=3)
+                s = dist.sum(axis=(1, 2)) + 1e-6
+                v = np.stack([(dist * self._xx).sum(axis=(1, 2)), (dist * self._yy).sum(axis=(1, 2))], axis=1) / s[:, None]
+                direction[lost] = v[lost]
+            nv = np.hypot(direction[:, 0], direction[:, 1])
+            unit = np.where(nv[:, None] > 1e-3, direction / np.maximum(nv, 1e-12)[:, None], 0.0)
+            q = np.clip(np.round(k + self.inset * unit).astype(int), 0, 2 * k)
+            ref = t[np.arange(T), q[:, 1], q[:, 0]]  # (T, 3)
+            dc = np.linalg.norm(t - ref[:, None, None, :], axis=3)
+            w = g * np.exp(-dc / self.color_sigma)
+        return (w / w.sum(axis=(1, 2), keepdims=True)).astype(np.float32)
+
+    def _ncc(self, band, tmpl, w):
+        """Weighted ZNCC of templates (T, n, n) along bands (T, n, Wb): scores (T, Wb - n + 1), band spectra."""
+        n, N = self.n, self.nfft
+        npos = band.shape[2] - n + 1
+        band = band.astype(np.float32)
+        tmpl = tmpl.astype(np.float32)
+        mt = (tmpl * w).sum(axis=(1, 2), keepdims=True)
+        tz = tmpl - mt
+        var_t = (w * tz * tz).sum(axis=(1, 2))
+        Fb = sfft.rfft(np.concatenate([band, band * band], axis=1), N, axis=2)
+        Ft = np.conj(sfft.rfft(np.concatenate([w * tz, w], axis=1), N, axis=2))
+        Fb1, Fb2 = Fb[:, :n], Fb[:, n:]
+        prods = np.stack([(Fb1 * Ft[:, :n]).sum(axis=1), (Fb1 * Ft[:, n:]).sum(axis=1), (Fb2 * Ft[:, n:]).sum(axis=1)], axis=1)
+        num, s1, s2 = np.moveaxis(sfft.irfft(prods, N, axis=2)[:, :, :npos], 1, 0)
+        var_b = np.maximum(s2.astype(np.float64) - s1.astype(np.float64) ** 2, 1e-6)
+        return num / np.sqrt(var_b * np.maximum(var_t, 1e-6)[:, None]), var_t.astype(np.float64)
+
+    def _match(self, L, R, bidx, xi, yi, direction):
+        n, k, W = self.n, self.half, self.width
+        T = bidx.size
+        Wb = self.band_width
+        r0 = yi - k
+        tmpl_rgb = self._gather(L, "left", bidx, r0, xi - k, n)
+        w = self._support(tmpl_rgb, direction)
+        tmpl = tmpl_rgb.astype(np.float32) @ _LUMA
+        # right band: the template's columns shifted by d_lo..d_hi
+        c0 = np.clip(xi - k - self.d_hi, 0, W - Wb)
+        band = self._gather(R, "right", bidx, r0, c0, Wb).astype(np.float32) @ _LUMA
+        scores, var_t = self._ncc(band, tmpl, w)
+        npos = scores.shape[1]
+        dpos = (xi - k)[:, None] - (c0[:, None] + np.arange(npos)[None, :])  # disparity of each position
+        scores = np.where((dpos >= self.d_lo) & (dpos <= self.d_hi), scores, -np.inf)
+        j = np.argmax(scores, axis=1)
+        ar = np.arange(T)
+        best = scores[ar, j]
+        inner = (j > 0) & (j < npos - 1) & np.isfinite(best)
+        jm, jp = np.clip(j - 1, 0, npos - 1), np.clip(j + 1, 0, npos - 1)
+        sm, sp = scores[ar, jm], scores[ar, jp]
+        den = sm - 2 * best + sp
+        with np.errstate(invalid="ignore", divide="ignore"):
+            off = np.where(inner & (den < 0), 0.5 * (sm - sp) / den, 0.0)
+        off = np.clip(np.nan_to_num(off), -0.5, 0.5)
+        # band position x (in columns) holds the template's first column: d = xi - k - c0 - x
+        pos = j + off
+        if self.lk_iter > 0:
+            pos = self._refine(band, tmpl, w, pos)
+        d = (xi - k - c0) - pos
+        # distinctness: the best score against the best one outside +-3 positions
+        far = scores.copy()
+        idx = j[:, None] + np.arange(-3, 4)[None, :]
+        np.put_along_axis(far, np.clip(idx, 0, npos - 1), -np.inf, axis=1)
+        second = far.max(axis=1)
+        # left-right check: the right patch at the match, searched back along the left rows
+        xr = np.round(xi - d).astype(int)
+        inside = (xr >= k) & (xr < W - k) & np.isfinite(d)
+        xr = np.where(inside, xr, k)
+        tmpl_r = self._gather(R, "right", bidx, r0, xr - k, n).astype(np.float32) @ _LUMA
+        lc0 = np.clip(xr - k + self.d_lo, 0, W - Wb)
+        lband = self._gather(L, "left", bidx, r0, lc0, Wb).astype(np.float32) @ _LUMA
+        sb, _ = self._ncc(lband, tmpl_r, w)
+        jb = np.argmax(sb, axis=1)
+        lr = np.abs((lc0 + jb + k) - xr - d)
+        texture = np.sqrt(np.maximum(var_t, 0.0))
+        ok = (inside & inner & (best >= self.min_score) & (lr <= self.lr_tol) & (texture >= self.min_texture)
+              & (d >= self.d_lo) & (d <= self.d_hi))
+        with np.errstate(invalid="ignore"):
+            distinct = np.where(np.isfinite(second), np.clip((best - second) / np.maximum(1.0 - second, 1e-6), 0, 1), 1.0)
+            conf = np.where(ok, np.clip((best - self.min_score) / (1.0 - self.min_score), 0, 1) * (0.5 + 0.5 * distinct), 0.0)
+        return d, np.where(np.isfinite(best), best, np.nan), lr, conf, ok
+
+    def _refine(self, band, tmpl, w, pos):
+        """Lucas-Kanade along the rows with gain and bias.
+
+        ``S(x) = band(x + pos)`` over the template's columns, resampled by
+        Keys' cubic convolution (a = -0.5; linear interpolation biases the
+        shift towards whole pixels); the model ``tmpl = alpha S + beta`` is
+        linearised in ``pos``.  Returns the refined positions (T,).
+        """
+        n = self.n
+        T, _, Wb = band.shape
+        sw = w.reshape(T, -1).astype(np.float64)
+        tv = tmpl.reshape(T, -1).astype(np.float64)
+        pos = pos.astype(np.float64).copy()
+        active = np.isfinite(pos)
+        pos[~active] = 0.0
+        span = np.arange(-2, n + 3)[None, None, :]  # the cubic taps of the columns -1..n (gradient margin)
+        rows = np.arange(n)[None, :, None]
+        ar = np.arange(T)[:, None, None]
+        ones = np.ones((T, n * n), np.float64)
+        for _ in range(self.lk_iter):
+            i0 = np.floor(pos).astype(int)
+            a = (pos - i0)[:, None, None]
+            win = band[ar, rows, np.clip(i0[:, None, None] + span, 0, Wb - 1)]  # (T, n, n + 5)
+            m = n + 2
+            S3 = (_keys(a + 1) * win[:, :, 0:m] + _keys(a) * win[:, :, 1:m + 1]
+                  + _keys(1 - a) * win[:, :, 2:m + 2] + _keys(2 - a) * win[:, :, 3:m + 3])
+            S = S3[:, :, 1:n + 1].reshape(T, -1)
+            G = 0.5 * (S3[:, :, 2:] - S3[:, :, :n]).reshape(T, -1)  # dS/dpos
+            # weighted least squares of tmpl ~ a S + b + c G  (c = a * delta)
+            A = np.stack([S, ones, G], axis=1)  # (T, 3, P)
+            Aw = A * sw[:, None, :]
+            M = Aw @ np.swapaxes(A, 1, 2) + 1e-9 * np.eye(3)
+            rhs = (Aw @ tv[:, :, None])[..., 0]
+            sol = np.linalg.solve(M, rhs[..., None])[..., 0]
+            gain, c = sol[:, 0], sol[:, 2]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                delta = np.where(gain > 1e-3, c / gain, 0.0)
+            delta = np.clip(np.nan_to_num(delta), -1.0, 1.0)
+            pos = np.clip(pos + np.where(active, delta, 0.0), 1.0, Wb - n - 2.0)
+            if np.max(np.abs(delta)) < 1e-3:
+                break
+        pos[~active] = np.nan
+        return pos
+
+
+def _keys(t, a=-0.5):
+    """Keys' cubic convolution kernel at distances t in [0, 2]."""
+    t = np.abs(t)
+    return np.where(t <= 1, ((a + 2) * t - (a + 3)) * t * t + 1, ((a * t - 5 * a) * t + 8 * a) * t - 4 * a)
