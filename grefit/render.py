@@ -364,7 +364,7 @@ class Renderer:
             Kc, csize, mx, my = self._distortion_map(K, D, size)
             rgb, depth, ids = self._raster(frames, Kc, csize, style)
             rgb = cv2.remap(rgb, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            depth = cv2.remap(depth, mx, my, cv2.INTER_NEAREST, borderValue=float("inf"))
+            depth = _remap_depth(depth, ids, mx, my)
             ids = cv2.remap(ids, mx, my, cv2.INTER_NEAREST, borderValue=0)
         else:
             rgb, depth, ids = self._raster(frames, K, size, style)
@@ -415,6 +415,17 @@ class Renderer:
             noise = rng.normal(0.0, style.noise_sigma, size=out.shape).astype(np.float32)
             out = np.clip(out.astype(np.float32) + noise, 0, 255).astype(np.uint8)
         return np.ascontiguousarray(out)
+
+
+def _remap_depth(depth, ids, mx, my):
+    """Resample depth: bilinear where all contributing pixels are foreground, else nearest."""
+    fg = (ids > 0).astype(np.float32)
+    finite = np.where(fg > 0, depth, np.float32(0.0))
+    weight = cv2.remap(fg, mx, my, cv2.INTER_LINEAR, borderValue=0.0)
+    lin = cv2.remap(finite, mx, my, cv2.INTER_LINEAR, borderValue=0.0)
+    near = cv2.remap(depth, mx, my, cv2.INTER_NEAREST, borderValue=float("inf"))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(weight > 0.999, lin / weight, near).astype(np.float32)
 
 
 def _make_background(style, size):

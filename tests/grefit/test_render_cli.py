@@ -1,0 +1,48 @@
+"""``grefit render``: posture CSV to video."""
+
+import csv
+
+import cv2
+import numpy as np
+import pytest
+
+from grefit.cli import main
+from grefit.hand import JOINT_NAMES
+from grefit.rig import DEFAULT_RIG_PATH
+from grefit.synth import GESTURES
+
+
+def write_csv(path, rows, header=("frame",) + JOINT_NAMES):
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+@pytest.mark.parametrize("view", ["left", "right", "orbit"])
+def test_render_views(tmp_path, view):
+    angles = [GESTURES["open"], GESTURES["fist"], GESTURES["point"], GESTURES["pinch"]]
+    write_csv(tmp_path / "a.csv", [[i, *a] for i, a in enumerate(angles)])
+    out = tmp_path / f"{view}.mp4"
+    assert main(["render", str(tmp_path / "a.csv"), "--rig", str(DEFAULT_RIG_PATH), "--out", str(out), "--view", view]) == 0
+    cap = cv2.VideoCapture(str(out))
+    frames = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        frames.append(f)
+    assert len(frames) == 4 and frames[0].shape == (480, 640, 3)
+    assert np.abs(frames[0].astype(int) - frames[1]).mean() > 1  # the postures differ
+
+
+def test_render_bad_csv(tmp_path, capsys):
+    write_csv(tmp_path / "a.csv", [[0, *np.zeros(19)]], header=("frame",) + JOINT_NAMES[:-1])
+    assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
+    assert "missing column(s): little_dip_flex" in capsys.readouterr().err
+    header = ("frame",) + tuple(n.replace("ring_pip_flex", "ring_pip") for n in JOINT_NAMES)
+    write_csv(tmp_path / "b.csv", [[0, *np.zeros(20)]], header=header)
+    assert main(["render", str(tmp_path / "b.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
+    assert "unknown column(s): ring_pip" in capsys.readouterr().err
+    assert main(["render", str(tmp_path / "none.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
+    assert not (tmp_path / "o.mp4").exists()

@@ -1,0 +1,92 @@
+"""``grefit synth``: videos that OpenCV reads back, labels, overwriting rules, bad input."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from grefit.cli import main
+from grefit.hand import JOINT_NAMES
+from grefit.rig import StereoRig, default_rig
+
+
+def n_frames(path):
+    cap = cv2.VideoCapture(str(path))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    return n
+
+
+def test_synth_60_frames(tmp_path, capsys):
+    out = tmp_path / "clip"
+    assert main(["synth", str(out), "--frames", "60", "--seed", "3"]) == 0
+    assert n_frames(out / "left.mp4") == 60 and n_frames(out / "right.mp4") == 60
+    doc = json.loads((out / "labels.json").read_text())
+    assert doc["n_frames"] == 60 and len(doc["frames"]) == 60
+    assert doc["joint_names"] == list(JOINT_NAMES)
+    f0 = doc["frames"][0]
+    assert np.asarray(f0["pixels_left"]).shape == (5, 2) and len(f0["visible"]) == 5
+    rig = StereoRig.load(out / "rig.yaml")
+    np.testing.assert_array_equal(rig.K1, default_rig().K1)
+    # the first decoded frame is the rendered frame up to mp4 compression
+    from grefit.render import Renderer
+    from grefit.rig import PalmPose
+
+    lab = f0
+    img = Renderer().render(np.array(lab["angles_deg"]), rig, "left", PalmPose(**lab["palm_pose"])).rgb
+    cap = cv2.VideoCapture(str(out / "left.mp4"))
+    frame = cv2.cvtColor(cap.read()[1], cv2.COLOR_BGR2RGB)
+    cap.release()
+    assert cv2.PSNR(frame, img) > 30
+    assert not list(out.glob(".*"))  # no temporary files left behind
+    # an existing output is kept without --force
+    before = (out / "labels.json").read_bytes()
+    assert main(["synth", str(out), "--frames", "2"]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert (out / "labels.json").read_bytes() == before
+
+
+def test_synth_postures_one_frame_each(tmp_path):
+    postures = [{"name": "curl", "index_mcp_flex": 60, "index_pip_flex": 80}, {"name": "open"}, {"thumb_cmc_abd": 30}]
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps(postures))
+    out = tmp_path / "o"
+    assert main(["synth", str(out), "--postures", str(p), "--force"]) == 0
+    doc = json.loads((out / "labels.json").read_text())
+    assert len(doc["frames"]) == 3 and n_frames(out / "left.mp4") == 3
+    a = np.array(doc["frames"][0]["angles_deg"])
+    assert a[JOINT_NAMES.index("index_pip_flex")] == 80 and a[JOINT_NAMES.index("index_dip_flex")] == 0
+    assert np.all(np.array(doc["frames"][1]["angles_deg"]) == 0)
+
+
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        ('[{"name": "x", "index_pip": 10, "thumb_flex": 3}]', ["index_pip", "thumb_flex"]),
+        ('[{"index_pip_flex": 300}]', ["index_pip_flex", "limits"]),
+        ('{"index_pip_flex": 3', ["invalid JSON"]),
+        ('[{"index_pip_flex": "ten"}]', ["index_pip_flex"]),
+        ("[]", ["non-empty"]),
+    ],
+)
+def test_bad_postures_are_one_line_errors(tmp_path, capsys, content, words):
+    p = tmp_path / "p.json"
+    p.write_text(content)
+    assert main(["synth", str(tmp_path / "o"), "--postures", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and all(w in err for w in words), err
+    assert not (tmp_path / "o" / "left.mp4").exists()
+
+
+@pytest.mark.parametrize("content", ["x: [\n", "%YAML:1.0\n---\nK1: 3\n"])
+def test_bad_rig_is_a_one_line_error(tmp_path, capsys, content):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(content)
+    assert main(["synth", str(tmp_path / "o"), "--rig", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "bad.yaml" in err
+    assert main(["synth", str(tmp_path / "o"), "--rig", str(tmp_path / "none.yaml")]) == 2
+    assert "not found" in capsys.readouterr().err
