@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["VideoError", "VideoInfo", "StereoReader", "open_stereo", "probe"]
+__all__ = ["VideoError", "VideoInfo", "StereoReader", "open_stereo", "open_mono", "probe", "read_left_frames"]
 
 # frame rates within this relative difference count as equal
 _FPS_RTOL = 1e-3
@@ -74,7 +74,13 @@ def probe(path):
     return VideoInfo(str(p), int(w), int(h), fps, n if n > 0 else -1)
 
 
-def open_stereo(left, right=None, side_by_side=False, start=0):
+def open_mono(path, start=0):
+    """Check a single (left-view) video and return a :class:`StereoReader` that yields no right frames."""
+    info = probe(path)
+    return StereoReader([info.path], info, start=start, mono=True)
+
+
+def open_stereo(left, right=None, side_by_side=False, start=0, mono=False):
     """Check the input video(s) and return a :class:`StereoReader`.
 
     Parameters
@@ -87,6 +93,8 @@ def open_stereo(left, right=None, side_by_side=False, start=0):
     side_by_side : bool
     start : int
         First frame to deliver (frames before it are decoded and skipped).
+    mono : bool
+        With ``side_by_side``: deliver the left halves only (rights are None).
 
     Raises
     ------
@@ -101,7 +109,7 @@ def open_stereo(left, right=None, side_by_side=False, start=0):
         if info.width % 2:
             raise VideoError(f"{left}: a side-by-side video needs an even width, got {info.width}")
         view = VideoInfo(info.path, info.width // 2, info.height, info.fps, info.n_frames)
-        return StereoReader([info.path], view, side_by_side=True, start=start)
+        return StereoReader([info.path], view, side_by_side=True, start=start, mono=mono)
     if right is None:
         raise VideoError("need a right video (or --side-by-side for one file holding both views)")
     a, b = probe(left), probe(right)
@@ -130,8 +138,9 @@ class StereoReader:
         Time the decoding thread spent reading and converting frames.
     """
 
-    def __init__(self, paths, info, side_by_side=False, start=0, prefetch=64):
+    def __init__(self, paths, info, side_by_side=False, start=0, prefetch=64, mono=False):
         self.paths = list(paths)
+        self.mono = bool(mono)
         self.info = info
         self.n_frames = info.n_frames
         self.side_by_side = side_by_side
@@ -183,11 +192,17 @@ class StereoReader:
                     return
                 if i >= self.start:
                     if self.side_by_side:
-                        rgb = cv2.cvtColor(frames[0], cv2.COLOR_BGR2RGB)
-                        pair = (np.ascontiguousarray(rgb[:, :w]), np.ascontiguousarray(rgb[:, w:2 * w]))
+                        if frames[0].shape[1] != 2 * w:
+                            self._q.put(VideoError(f"{self._name()}: frame {i} has another size than frame 0"))
+                            return
+                        left = np.ascontiguousarray(frames[0][:, :w])
+                        pair = (cv2.cvtColor(left, cv2.COLOR_BGR2RGB),
+                                None if self.mono else cv2.cvtColor(np.ascontiguousarray(frames[0][:, w:]), cv2.COLOR_BGR2RGB))
                     else:
                         pair = tuple(cv2.cvtColor(f, cv2.COLOR_BGR2RGB) for f in frames)
-                    bad = [p.shape[:2] != (self.info.height, w) for p in pair]
+                        if self.mono:
+                            pair = (pair[0], None)
+                    bad = [p is not None and p.shape[:2] != (self.info.height, w) for p in pair]
                     if any(bad):
                         self._q.put(VideoError(f"{self._name()}: frame {i} has another size than frame 0"))
                         return
@@ -229,7 +244,7 @@ class StereoReader:
             item = self._q.get()
             if isinstance(item, Exception):
                 if idx:
-                    yield np.asarray(idx), np.stack(lefts), np.stack(rights)
+                    yield self._batch(idx, lefts, rights)
                 raise item
             if item is None:
                 break
@@ -238,10 +253,13 @@ class StereoReader:
             lefts.append(l)
             rights.append(r)
             if len(idx) == batch_size:
-                yield np.asarray(idx), np.stack(lefts), np.stack(rights)
+                yield self._batch(idx, lefts, rights)
                 idx, lefts, rights = [], [], []
         if idx:
-            yield np.asarray(idx), np.stack(lefts), np.stack(rights)
+            yield self._batch(idx, lefts, rights)
+
+    def _batch(self, idx, lefts, rights):
+        return np.asarray(idx), np.stack(lefts), None if self.mono else np.stack(rights)
 
     def close(self):
         self._stop.set()

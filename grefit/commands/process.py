@@ -1,0 +1,392 @@
+"""``grefit process``: stereo video in, 20 joint angles per frame out.
+
+``grefit process LEFT.mp4 RIGHT.mp4 --rig RIG.yaml --out DIR`` (or one
+side-by-side file with ``--side-by-side``) writes
+
+* ``DIR/angles.csv``: a ``frame`` column and the 20 joint angles, degrees;
+* ``DIR/fingertips.csv``: ``frame, finger, x, y, z`` (left camera frame,
+  metres), ``confidence`` (0: not found in that frame, the digit holds its
+  last angles) and ``found`` (0/1);
+* ``DIR/summary.json``: inputs, options, counts, frames without a hand, timings;
+* with ``--render``, ``DIR/reconstruction.mp4``: the left input (detected tips
+  marked) beside the rendered reconstruction.
+
+Every output is written to a temporary file and renamed into place at the
+end; existing outputs are not overwritten without ``--force``.  Progress is
+checkpointed in ``DIR/.partial`` (chunks of results plus the tracking state):
+the same command run again after an interruption resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from psom._cli import UsageError
+
+OUTPUTS = ("angles.csv", "fingertips.csv", "summary.json")
+VIDEO = "reconstruction.mp4"
+PARTIAL = ".partial"
+PARTIAL_FORMAT = "grefit-partial-1"
+#: frames per checkpoint chunk (a multiple of the batch is used)
+CHUNK_FRAMES = 128
+
+
+def add_arguments(p):
+    p.add_argument("left", metavar="LEFT.mp4", help="left view (or, with --side-by-side, the one file holding both)")
+    p.add_argument("right", metavar="RIGHT.mp4", nargs="?", help="right view")
+    p.add_argument("--side-by-side", action="store_true", help="one video whose left/right halves are the two views")
+    p.add_argument("--rig", metavar="RIG.yaml", help="stereo rig, OpenCV FileStorage YAML (default data/rig.yaml)")
+    p.add_argument("--palm", metavar="PALM.json", help="palm placement hand -> left camera (default data/palm_pose.json)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if missing)")
+    p.add_argument("--render", action="store_true", help="also write reconstruction.mp4 (input beside the rendered hand)")
+    p.add_argument("--mono", action="store_true", help="left view only: 2-D fingertips under the tendon coupling")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs (and discard a foreign partial run)")
+    p.add_argument("--detector", choices=("cnn", "llm"), default="cnn", help="fingertip detector (default cnn)")
+    p.add_argument("--batch", type=int, default=32, metavar="N", help="frames per batch (default 32)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+# -- inputs -------------------------------------------------------------------
+
+def _file_key(path):
+    p = Path(path).resolve()
+    st = p.stat()
+    return {"path": str(p), "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def _digest(obj):
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
+
+
+def _rig_key(rig, palm):
+    arrays = [rig.K1, rig.D1, rig.K2, rig.D2, rig.R, rig.T, palm.R, palm.t]
+    return _digest([np.round(np.asarray(a, dtype=float), 12).tolist() for a in arrays] + [list(rig.image_size)])
+
+
+def prepare(args):
+    """Check every input before anything is written; return the pieces of the run."""
+    from ..stereo_video import VideoError
+    from ._inputs import load_palm_pose, load_rig
+
+    if args.batch < 1:
+        raise UsageError(f"--batch must be positive, got {args.batch}")
+    if args.side_by_side and args.right:
+        raise UsageError("--side-by-side takes one video file, not two")
+    if not args.side_by_side and not args.right and not args.mono:
+        raise UsageError("need LEFT.mp4 RIGHT.mp4 (or one file with --side-by-side, or --mono for the left view alone)")
+    rig = load_rig(args.rig)
+    palm = load_palm_pose(args.palm)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out} exists and is not a folder")
+    try:
+        reader = _open(args, 0)
+    except VideoError as e:
+        raise UsageError(str(e)) from None
+    if reader.size != tuple(rig.image_size):
+        raise UsageError(f"the video frames are {reader.size[0]}x{reader.size[1]} but the rig is calibrated for "
+                         f"{rig.image_size[0]}x{rig.image_size[1]}")
+    outputs = list(OUTPUTS) + ([VIDEO] if args.render else [])
+    for name in outputs:
+        q = out / name
+        if q.is_dir():
+            raise UsageError(f"{q} is a folder")
+        if q.exists() and not args.force:
+            raise UsageError(f"{q} exists (use --force to overwrite)")
+    inputs = [args.left] + ([args.right] if args.right else [])
+    key = {
+        "format": PARTIAL_FORMAT,
+        "inputs": [_file_key(p) for p in inputs],
+        "side_by_side": bool(args.side_by_side),
+        "mono": bool(args.mono),
+        "detector": args.detector,
+        "rig": _rig_key(rig, palm),
+        "batch": int(args.batch),
+    }
+    return rig, palm, reader, out, outputs, key
+
+
+# -- checkpoints --------------------------------------------------------------
+
+class Checkpoint:
+    """``DIR/.partial``: the run's key, result chunks and tracking state."""
+
+    FIELDS = ("frames", "angles_deg", "tips_cam", "confidence", "found", "hand")
+
+    def __init__(self, folder, key):
+        self.dir = Path(folder) / PARTIAL
+        self.key = key
+
+    def matches(self):
+        try:
+            return json.loads((self.dir / "key.json").read_text()) == self.key
+        except (OSError, ValueError):
+            return False
+
+    def exists(self):
+        return self.dir.exists()
+
+    def start(self):
+        self.dir.mkdir(parents=True, exist_ok=True)
+        from ..rig import atomic_write
+
+        text = json.dumps(self.key, indent=1)
+        atomic_write(self.dir / "key.json", lambda tmp: Path(tmp).write_text(text))
+
+    def discard(self):
+        if self.dir.exists():
+            shutil.rmtree(self.dir)
+
+    def chunks(self):
+        return sorted(self.dir.glob("chunk_*.npz"))
+
+    def load(self):
+        """All saved results (dict of arrays, frames ascending), the last state, summed timings."""
+        parts, state, times = [], None, {}
+        expect = 0
+        for path in self.chunks():
+            with np.load(path) as z:
+                d = {k: z[k] for k in z.files}
+            if int(d["frames"][0]) != expect:
+                break  # a gap: keep the contiguous prefix only
+            parts.append({k: d[k] for k in self.FIELDS})
+            state = {"last_angles": d["last_angles"], "last_s": d["last_s"]}
+            for k in ("decode_s", "detect_s", "stereo_s", "psom_s"):
+                times[k] = times.get(k, 0.0) + float(d[k])
+            expect = int(d["frames"][-1]) + 1
+        if not parts:
+            return None, None, times
+        return {k: np.concatenate([p[k] for p in parts]) for k in self.FIELDS}, state, times
+
+    def save(self, rows, state, times):
+        from ..rig import atomic_write
+
+        first = int(rows["frames"][0])
+        arrays = {k: np.asarray(rows[k]) for k in self.FIELDS}
+        arrays.update({k: np.asarray(v) for k, v in state.items()})
+        arrays.update({k: np.asarray(float(v)) for k, v in times.items()})
+        atomic_write(self.dir / f"chunk_{first:09d}.npz", lambda tmp: np.savez(tmp, **arrays))
+
+
+# -- outputs ------------------------------------------------------------------
+
+def write_outputs(out, rows, summary, hand, extra_files=()):
+    """Write the CSVs and summary to temporaries, then rename them (and ``extra_files``) into place."""
+    from ..hand import FINGERS
+
+    names = hand.joint_names
+    tmp_files = []
+
+    def tmp_path(name):
+        p = out / f".{name}.tmp"
+        tmp_files.append((p, out / name))
+        return p
+
+    try:
+        with open(tmp_path("angles.csv"), "w", newline="") as fh:
+            fh.write("frame," + ",".join(names) + "\n")
+            for fr, a in zip(rows["frames"], rows["angles_deg"]):
+                fh.write(f"{int(fr)}," + ",".join(f"{v:.4f}" for v in a) + "\n")
+        with open(tmp_path("fingertips.csv"), "w", newline="") as fh:
+            fh.write("frame,finger,x,y,z,confidence,found\n")
+            for fr, tips, conf, found in zip(rows["frames"], rows["tips_cam"], rows["confidence"], rows["found"]):
+                for f, name in enumerate(FINGERS):
+                    x, y, z = tips[f]
+                    fh.write(f"{int(fr)},{name},{x:.6f},{y:.6f},{z:.6f},{conf[f]:.4f},{int(bool(found[f]))}\n")
+        with open(tmp_path("summary.json"), "w") as fh:
+            json.dump(summary, fh, indent=2)
+            fh.write("\n")
+        for src, dst in list(extra_files):
+            tmp_files.append((Path(src), out / dst))
+        for src, dst in tmp_files:
+            os.replace(src, dst)
+    except BaseException:
+        for src, _ in tmp_files:
+            if src.exists() and src.parent == out and src.name.startswith("."):
+                src.unlink()
+        raise
+
+
+def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=True):
+    """The left input (tips marked) beside the rendered reconstruction, written atomically to ``path``."""
+    import cv2
+
+    from ..render import Renderer
+    from ..stereo_video import read_left_frames
+    from ..video import VideoSink
+
+    w, h = rig.image_size
+    renderer = Renderer(w, h)
+    it = zip(read_left_frames(left_video, side_by_side), rows["angles_deg"], rows["found"], rows["frames"])
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, total=len(rows["frames"]), desc="render", unit="frame", mininterval=0.5)
+    n = 0
+    tips_px = rig.project(rows["tips_cam"].reshape(-1, 3), "left").reshape(-1, 5, 2)
+    with VideoSink(path, fps if fps > 0 else 30.0, (2 * w, h)) as sink:
+        for i, (frame, angles, found, fr) in enumerate(it):
+            view = renderer.render(angles, rig, "left", palm).rgb
+            left = np.ascontiguousarray(frame)
+            for f in range(5):
+                u, v = np.round(tips_px[i, f]).astype(int)
+                colour = (40, 220, 60) if found[f] else (230, 40, 40)
+                cv2.circle(left, (int(u), int(v)), 5, colour, 2, lineType=cv2.LINE_AA)
+            cv2.putText(left, f"frame {int(fr)}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+            sink.write(np.hstack([left, view]))
+            n += 1
+    return n
+
+
+def build_summary(args, key, rows, times, reader, hand):
+    from ..hand import FINGERS
+
+    frames = rows["frames"]
+    n = len(frames)
+    no_hand = frames[~rows["hand"]].astype(int).tolist()
+    found = rows["found"]
+    work = sum(times.get(k, 0.0) for k in ("detect_s", "stereo_s", "psom_s"))
+    return {
+        "format": "grefit-process-1",
+        "inputs": [k["path"] for k in key["inputs"]],
+        "side_by_side": key["side_by_side"],
+        "mode": "mono" if key["mono"] else "stereo",
+        "detector": key["detector"],
+        "n_frames": int(n),
+        "video_fps": reader.fps,
+        "frames_without_hand": no_hand,
+        "n_frames_without_hand": len(no_hand),
+        "found_fraction": {name: float(found[:, f].mean()) if n else None for f, name in enumerate(FINGERS)},
+        "mean_confidence": {name: float(rows["confidence"][:, f].mean()) if n else None for f, name in enumerate(FINGERS)},
+        "timings_s": {k: round(v, 4) for k, v in times.items()},
+        "frames_per_second": float(n / (work + times.get("decode_s", 0.0))) if n and work > 0 else None,
+        "units": {"angles": "degrees", "fingertips": "metres, left camera frame"},
+        "joint_names": list(hand.joint_names),
+        "outputs": ["angles.csv", "fingertips.csv", "summary.json"] + ([VIDEO] if args.render else []),
+    }
+
+
+# -- the command ----------------------------------------------------------------
+
+def run(args):
+    from ..hand import HandModel
+    from ..pipeline import Pipeline, load_detector
+    from ..stereo_video import VideoError
+
+    rig, palm, reader, out, outputs, key = prepare(args)
+    try:
+        detector = load_detector(args.detector)
+    except (FileNotFoundError, ValueError, ImportError) as e:
+        raise UsageError(f"detector: {e}") from None
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = Checkpoint(out, key)
+    if ckpt.exists() and not ckpt.matches():
+        if not args.force:
+            raise UsageError(f"{ckpt.dir} holds an interrupted run of other inputs or options (use --force to discard it)")
+        ckpt.discard()
+    resumed, state, times = ckpt.load() if ckpt.exists() else (None, None, {})
+    ckpt.start()
+    hand = HandModel()
+    pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono)
+    if state is not None:
+        pipe.tracker.set_state(state)
+    start = 0 if resumed is None else int(resumed["frames"][-1]) + 1
+    if resumed is not None and not args.quiet:
+        print(f"resuming at frame {start} ({ckpt.dir})")
+    rows = {k: [resumed[k]] if resumed is not None else [] for k in Checkpoint.FIELDS}
+    reader.close()
+    reader = _reopen(args, start)
+    pending = {k: [] for k in Checkpoint.FIELDS}
+    chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0}
+    last_decode = 0.0
+
+    def flush():
+        nonlocal last_decode
+        if not pending["frames"]:
+            return
+        part = {k: np.concatenate(v) for k, v in pending.items()}
+        chunk_times["decode_s"] = reader.decode_seconds - last_decode
+        last_decode = reader.decode_seconds
+        ckpt.save(part, pipe.tracker.state(), chunk_times)
+        for k in Checkpoint.FIELDS:
+            rows[k].append(part[k])
+            pending[k] = []
+        for k, v in chunk_times.items():
+            times[k] = times.get(k, 0.0) + v
+            chunk_times[k] = 0.0
+
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=reader.n_frames if reader.n_frames > 0 else None, initial=start, desc="process",
+                   unit="frame", mininterval=0.5)
+    per_chunk = max(1, CHUNK_FRAMES // args.batch) * args.batch
+    try:
+        for idx, lefts, rights in reader.batches(args.batch):
+            t = pipe.times
+            before = (t.detect, t.stereo, t.psom)
+            res = pipe.process(idx, lefts, None if args.mono else rights)
+            chunk_times["detect_s"] += t.detect - before[0]
+            chunk_times["stereo_s"] += t.stereo - before[1]
+            chunk_times["psom_s"] += t.psom - before[2]
+            for k in Checkpoint.FIELDS:
+                pending[k].append(getattr(res, k))
+            if sum(len(f) for f in pending["frames"]) >= per_chunk:
+                flush()
+            if bar is not None:
+                bar.update(len(idx))
+    except VideoError as e:
+        flush()
+        raise UsageError(f"{e} (the {sum(len(f) for f in rows['frames'])} frames before it are kept in {ckpt.dir})") from None
+    except BaseException:
+        flush()
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+        reader.close()
+    flush()
+    if not rows["frames"]:
+        raise UsageError("the video holds no frames")
+    all_rows = {k: np.concatenate(v) for k, v in rows.items()}
+    extra = []
+    if args.render:
+        vid = ckpt.dir / VIDEO
+        if not vid.exists():
+            t0 = time.perf_counter()
+            render_video(vid, args.left, args.side_by_side, all_rows, rig, palm, reader.fps, progress=not args.quiet)
+            times["render_s"] = time.perf_counter() - t0
+        extra.append((vid, VIDEO))
+    summary = build_summary(args, key, all_rows, times, reader, hand)
+    write_outputs(out, all_rows, summary, hand, extra)
+    ckpt.discard()
+    if not args.quiet:
+        print(f"wrote {len(all_rows['frames'])} frames to {out}/ ({', '.join(summary['outputs'])})")
+    return 0
+
+
+def _open(args, start):
+    from ..stereo_video import open_mono, open_stereo
+
+    if args.side_by_side:
+        return open_stereo(args.left, side_by_side=True, start=start, mono=args.mono)
+    if args.mono:
+        return open_mono(args.left, start=start)
+    return open_stereo(args.left, args.right, start=start)
+
+
+def _reopen(args, start):
+    from ..stereo_video import VideoError
+
+    try:
+        return _open(args, start)
+    except VideoError as e:
+        raise UsageError(str(e)) from None
