@@ -10,10 +10,8 @@
 * :func:`render_stereo`: both views of a rig plus the label of the frame.
 
 Visibility of a fingertip in a view (:func:`fingertip_visibility`): the tip
-projects inside the image and, within one pixel of its projection, some
-pixel shows either the tip's own distal segment at the tip's depth (within
-``tol_m``) or something farther away than the tip (background included), so
-that nothing covers the tip along that line of sight.
+projects inside the image and, within one pixel of its projection, no
+segment other than the tip's own cap lies in front of it.
 """
 
 from __future__ import annotations
@@ -138,8 +136,15 @@ def smooth_trajectory(n_frames, rng, fps=30.0, hand=None, p_gesture=0.35, key_in
     return hand.clip(hand.couple(path))
 
 
-def fingertip_visibility(tips_view, pixels, ids, depth, tol_m=0.004, radius_px=1):
+def fingertip_visibility(tips_view, pixels, ids, depth, tol_m=0.004, radius_px=1, hand=None):
     """Per-fingertip visibility from a view's id and depth buffers.
+
+    A tip is visible when it projects inside the image and some pixel within
+    ``radius_px`` of its projection shows either something farther away than
+    the tip (background included) or the tip's own distal segment no more
+    than its cap's diameter (+ ``tol_m``) in front of it: the fingertip
+    itself is what the camera sees there, even when the cap's pole faces
+    away. Any other segment in front hides it.
 
     Parameters
     ----------
@@ -153,11 +158,14 @@ def fingertip_visibility(tips_view, pixels, ids, depth, tol_m=0.004, radius_px=1
         Depth tolerance, metres.
     radius_px : int
         Half-size of the square neighbourhood searched around the pixel.
+    hand : HandModel, optional
+        Source of the tip radii (default 185 mm hand).
 
     Returns
     -------
     ndarray, shape (5,) bool
     """
+    hand = hand or _HAND
     h, w = ids.shape
     vis = np.zeros(5, bool)
     for d, f in enumerate(FINGERS):
@@ -167,7 +175,7 @@ def fingertip_visibility(tips_view, pixels, ids, depth, tol_m=0.004, radius_px=1
             continue
         ys, xs = slice(max(v - radius_px, 0), v + radius_px + 1), slice(max(u - radius_px, 0), u + radius_px + 1)
         win_id, win_z = ids[ys, xs], depth[ys, xs]
-        own = (win_id == segment_index(f, 2) + 1) & (np.abs(win_z - z) <= tol_m)
+        own = (win_id == segment_index(f, 2) + 1) & (win_z >= z - 2.0 * hand.radii[f][3] - tol_m)
         vis[d] = bool(np.any(own | (win_z > z + tol_m)))
     return vis
 
@@ -208,8 +216,10 @@ def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, r
         "fingertips_hand": tips_hand,
         "pixels_left": px_l,
         "pixels_right": px_r,
-        "visible": fingertip_visibility(tips_cam, px_l, left.ids, left.depth),
-        "visible_right": fingertip_visibility(rig.to_view(tips_cam, "right"), px_r, right.ids, right.depth),
+        "visible": fingertip_visibility(tips_cam, px_l, left.ids, left.depth, hand=renderer.hand),
+        "visible_right": fingertip_visibility(
+            rig.to_view(tips_cam, "right"), px_r, right.ids, right.depth, hand=renderer.hand
+        ),
         "palm_pose": {"R": palm_pose.R.copy(), "t": palm_pose.t.copy()},
     }
     return left, right, label
