@@ -1,0 +1,120 @@
+"""``psom arm``: one 5x5x5x5 PSOM resolves a 4-DOF arm's redundancy five ways.
+
+Tracks a slanted ellipse with the arm tip in each mode (lazy, angle, coupled,
+flat, top), each soft goal with fixed and with decaying weights, beside a
+damped-least-squares inverse kinematics with null-space projection of the same
+goal; reports the errors on the exact forward kinematics of the returned
+angles.  Lengths in metres, angles in degrees (``c8`` in rad^2).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+from .._cli import UsageError
+from . import arm
+
+MODE_CHOICES = arm.MODES + ("all",)
+SCHEDULE_CHOICES = arm.SCHEDULES + ("both",)
+
+
+def add_arguments(parser):
+    parser.add_argument("--mode", default="all", metavar="|".join(MODE_CHOICES),
+                        help="which redundancy resolution to run (default: all)")
+    parser.add_argument("--schedule", default="both", metavar="|".join(SCHEDULE_CHOICES),
+                        help="soft-goal weights fixed, decaying to 0 during the search, or both (default: both)")
+    parser.add_argument("--points", default="120", metavar="N", help="points on the ellipse (default 120, at least 8)")
+    parser.add_argument("--joint", default="4", metavar="J", help="angle mode: the given joint, 2, 3 or 4 (default 4)")
+    parser.add_argument("--angle", default="75", metavar="DEG", help="angle mode: its angle in degrees (default 75)")
+    parser.add_argument("--nodes", default="chebyshev", metavar="|".join(arm.NODE_KINDS),
+                        help="node placement per joint axis (default chebyshev)")
+    parser.add_argument("--no-baseline", action="store_true", help="skip the damped-least-squares baseline")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--figure", metavar="PNG", help="write a stroboscopic figure of every run to PNG")
+
+
+def _choice(value, choices, name):
+    if value not in choices:
+        raise UsageError(f"--{name} must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def _number(value, name, kind=float):
+    try:
+        return kind(value)
+    except ValueError:
+        raise UsageError(f"--{name} must be {'an integer' if kind is int else 'a number'}, got {value!r}") from None
+
+
+def _parse(args):
+    mode = _choice(args.mode, MODE_CHOICES, "mode")
+    schedule = _choice(args.schedule, SCHEDULE_CHOICES, "schedule")
+    nodes = _choice(args.nodes, arm.NODE_KINDS, "nodes")
+    points = _number(args.points, "points", int)
+    if points < 8:
+        raise UsageError(f"--points must be at least 8, got {points}")
+    joint = _number(args.joint, "joint", int)
+    if joint not in (2, 3, 4):
+        raise UsageError(f"--joint must be 2, 3 or 4, got {joint}")
+    angle = _number(args.angle, "angle")
+    lo, hi = arm.JOINT_RANGES_DEG[joint - 1]
+    if not lo <= angle <= hi:
+        raise UsageError(f"--angle {angle:g} lies outside theta{joint}'s range [{lo:g}, {hi:g}] deg")
+    figure = args.figure
+    if figure is not None:
+        if not figure.lower().endswith(".png"):
+            raise UsageError(f"--figure must name a .png file, got {figure!r}")
+        folder = os.path.dirname(os.path.abspath(figure))
+        if not os.path.isdir(folder):
+            raise UsageError(f"--figure: folder {folder} does not exist")
+    modes = arm.MODES if mode == "all" else (mode,)
+    schedules = arm.SCHEDULES if schedule == "both" else (schedule,)
+    return modes, schedules, points, joint, angle, nodes, figure
+
+
+def _fmt_res(row):
+    if row["secondary_residual"] is None:
+        return f"{'-':>9s} {'':5s}"
+    v = row["secondary_residual"]
+    return f"{v:9.4f} {row['secondary_unit']:5s}" if row["secondary_unit"] == "rad^2" else f"{v:9.2f} {row['secondary_unit']:5s}"
+
+
+def _print_table(report):
+    net = report["network"]
+    print(f"arm: links {report['arm']['links']} m, reach {report['arm']['reach']:.2f} m; "
+          f"PSOM {'x'.join(map(str, net['shape']))} ({net['nodes']} nodes), "
+          f"FK approximation {1e3 * net['fk_error_mean']:.2f} mm mean, {1e3 * net['fk_error_max']:.2f} mm max")
+    print(f"path: ellipse of {report['path']['points']} points")
+    head = (f"{'mode':8s} {'schedule':10s} {'mean err':>9s} {'% reach':>8s} {'max err':>9s} "
+            f"{'goal residual':>15s} {'where attainable':>16s} {'travel':>8s} {'ms/pt':>6s}")
+    print(head)
+    for row in report["modes"] + report["baseline"]:
+        feas = row.get("secondary_residual_feasible")
+        feas = f"{feas:10.4f} ({100 * row['feasible_fraction']:3.0f}%)" if feas is not None else f"{'-':>16s}"
+        print(f"{row['mode']:8s} {row['schedule']:10s} {1e3 * row['mean_position_error']:6.3f} mm "
+              f"{100 * row['mean_position_error_fraction']:7.3f}% {1e3 * row['max_position_error']:6.2f} mm "
+              f"{_fmt_res(row)} {feas:>16s} {row['joint_travel']:6.0f} deg"[:200] + f" {row['ms_per_point']:6.1f}")
+    for row in report["modes"] + report["baseline"]:
+        if "lazy_feasible_residuals" in row:
+            lz = row["lazy_feasible_residuals"]
+            print(f"{row['mode']} ({row['schedule']}) where each goal is attainable: "
+                  + ", ".join(f"{m} {v:.4g}" for m, v in lz.items()))
+
+
+def run(args):
+    modes, schedules, points, joint, angle, nodes, figure = _parse(args)
+    report, tracks, path = arm.experiment(modes, schedules, points, joint, angle, nodes,
+                                          baseline=not args.no_baseline)
+    if figure is not None:
+        from .arm_plot import report_figure
+
+        report_figure(report, tracks, path, figure)
+        report["figure"] = figure
+    if args.json:
+        print(json.dumps(report))
+    else:
+        _print_table(report)
+        if figure is not None:
+            print(f"figure: {figure}")
+    return 0

@@ -1,0 +1,186 @@
+"""The 4-DOF arm: kinematics by hand, the embedding, the 5^4 PSOM, the five tracking modes."""
+
+import numpy as np
+import pytest
+
+from psom.robots import arm
+
+D = np.radians
+
+
+# -- forward kinematics, by hand ------------------------------------------------
+
+@pytest.mark.parametrize("theta_deg, tip", [
+    ((0, 0, 0, 0), (0.85, 0.0, 0.30)),                        # stretched out along x
+    ((90, 0, 0, 0), (0.0, 0.85, 0.30)),                       # turned to +y
+    ((0, 90, 90, 0), (0.50, 0.0, 0.65)),                      # link 2 up, links 3 and 4 horizontal
+    ((0, 90, 90, 90), (0.30, 0.0, 0.45)),                     # ... link 4 pointing down
+    ((0, 30, 30, 90), (0.35 * np.cos(D(30)) + 0.30, 0.0, 0.30 + 0.175 - 0.20)),
+    ((-45, 0, 90, 0), (0.35 / np.sqrt(2), -0.35 / np.sqrt(2), 0.30 - 0.50)),  # links 3, 4 hang down
+])
+def test_forward_kinematics_by_hand(theta_deg, tip):
+    np.testing.assert_allclose(arm.forward(D(theta_deg)), tip, atol=1e-12)
+
+
+def test_joint_points_chain():
+    pts = arm.joint_points(D([0, 90, 90, 90]))
+    np.testing.assert_allclose(pts, [[0, 0, 0], [0, 0, 0.30], [0, 0, 0.65], [0.30, 0, 0.65], [0.30, 0, 0.45]], atol=1e-12)
+    rng = np.random.default_rng(0)
+    T = rng.uniform(arm.LIMITS[:, 0], arm.LIMITS[:, 1], (50, 4))
+    P = arm.joint_points(T)
+    np.testing.assert_allclose(P[:, -1], arm.forward(T), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=2), np.tile(arm.LINKS_M, (50, 1)), atol=1e-12)
+
+
+def test_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    T = rng.uniform(arm.LIMITS[:, 0], arm.LIMITS[:, 1], (20, 4))
+    h = 1e-6
+    num = np.stack([(arm.forward(T + h * e) - arm.forward(T - h * e)) / (2 * h) for e in np.eye(4)], axis=-1)
+    np.testing.assert_allclose(arm.jacobian(T), num, atol=1e-8)
+    for k in (0, 3, arm.C8, arm.C9, arm.C10):
+        num = np.stack([(arm.embed(T + h * e)[:, k] - arm.embed(T - h * e)[:, k]) / (2 * h) for e in np.eye(4)], axis=-1)
+        np.testing.assert_allclose(arm.embed_gradient(T, k), num, atol=1e-7)
+
+
+# -- the embedding ----------------------------------------------------------------
+
+def test_embedding_components_by_hand():
+    x = arm.embed(D([10, 40, 10, 30]))
+    np.testing.assert_allclose(x[:4], D([10, 40, 10, 30]))
+    np.testing.assert_allclose(x[arm.R], arm.forward(D([10, 40, 10, 30])))
+    assert x[arm.C8] == pytest.approx(D(20) ** 2)          # (theta4 - theta3)^2
+    assert x[arm.C9] == pytest.approx(D(30))               # link 3 rises 40 - 10 deg
+    assert x[arm.C10] == pytest.approx(D(90))              # link 4 horizontal: 90 deg from the vertical
+    down = arm.embed(D([0, 90, 90, 90]))
+    assert down[arm.C8] == pytest.approx(0) and down[arm.C9] == pytest.approx(0) and down[arm.C10] == pytest.approx(0)
+    assert arm.embed(D([0, 0, 0, 100]))[arm.C10] == pytest.approx(D(-10))   # leaning inwards: negative
+
+
+def test_c9_c10_are_the_link_angles_seen_geometrically():
+    rng = np.random.default_rng(2)
+    T = rng.uniform(arm.LIMITS[:, 0], arm.LIMITS[:, 1], (200, 4))
+    P = arm.joint_points(T)
+    link3, link4 = P[:, 3] - P[:, 2], P[:, 4] - P[:, 3]
+    outwards = np.c_[np.cos(T[:, 0]), np.sin(T[:, 0]), np.zeros(len(T))]
+    elev3 = np.arctan2(link3[:, 2], np.sum(link3 * outwards, axis=1))
+    to_down = np.arccos(-link4[:, 2] / np.linalg.norm(link4, axis=1))
+    E = arm.embed(T)
+    np.testing.assert_allclose(E[:, arm.C9], elev3, atol=1e-9)
+    np.testing.assert_allclose(np.abs(E[:, arm.C10]), to_down, atol=1e-7)
+
+
+def test_self_motion_solutions_reach_the_point_within_limits():
+    theta = D([12, 55, 60, 70])
+    r = arm.forward(theta)
+    S = arm.self_motion(r)
+    S = S[~np.isnan(S[:, 0])]
+    assert len(S) > 100
+    np.testing.assert_allclose(arm.forward(S), np.tile(r, (len(S), 1)), atol=1e-9)
+    assert np.all((S >= arm.LIMITS[:, 0] - 1e-12) & (S <= arm.LIMITS[:, 1] + 1e-12))
+    assert np.min(np.abs(S - theta).max(axis=1)) < D(0.2)     # the self-motion passes by the posture we started from
+
+
+# -- the network ------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def net():
+    return arm.build_psom()
+
+
+def test_psom_reproduces_its_625_nodes(net):
+    assert net.shape == (5, 5, 5, 5) and net.d == 10
+    nodes = np.stack(np.meshgrid(*net.axes, indexing="ij"), axis=-1).reshape(-1, 4)
+    np.testing.assert_allclose(net.manifold(nodes), arm.embed(nodes), atol=1e-12)
+
+
+def test_psom_box_is_the_joint_ranges_and_angles_are_exact(net):
+    lo, hi = net.box
+    np.testing.assert_allclose(lo, arm.LIMITS[:, 0], atol=1e-12)
+    np.testing.assert_allclose(hi, arm.LIMITS[:, 1], atol=1e-12)
+    rng = np.random.default_rng(3)
+    T = rng.uniform(arm.LIMITS[:, 0], arm.LIMITS[:, 1], (100, 4))
+    W = net.manifold(T)
+    E = arm.embed(T)
+    np.testing.assert_allclose(W[:, :4], T, atol=1e-12)            # polynomials of degree <= 4 are exact
+    np.testing.assert_allclose(W[:, 7:], E[:, 7:], atol=1e-10)
+    mean, worst = arm.fk_error(net)
+    assert mean < 0.3e-3 and worst < 1e-3                          # metres
+
+
+def test_equidistant_network_has_no_margin():
+    net = arm.build_psom(5, "equidistant")
+    np.testing.assert_allclose(net.box[0], arm.LIMITS[:, 0])
+    assert arm.search_margin(5, "equidistant") == 0.0
+
+
+def test_path_is_a_closed_slanted_ellipse():
+    P = arm.elliptical_path(100)
+    c = np.mean(P, axis=0)
+    np.testing.assert_allclose(c, arm.PATH_CENTER, atol=1e-12)
+    normal = np.cross(P[1] - c, P[30] - c)
+    assert abs(np.dot(P[57] - c, normal)) < 1e-12                  # planar
+    assert 0.1 < abs(normal[2]) / np.linalg.norm(normal) < 0.99     # slanted
+    assert np.all(np.isfinite(arm.self_motion(P)).any(axis=(1, 2)))  # reachable everywhere
+
+
+# -- the modes on a short path --------------------------------------------------
+
+@pytest.fixture(scope="module")
+def short_run():
+    report, tracks, path = arm.experiment(n_points=24)
+    rows = {(r["mode"], r["schedule"]): r for r in report["modes"] + report["baseline"]}
+    return report, rows, tracks, path
+
+
+def test_every_mode_tracks_within_half_a_percent_of_reach(short_run):
+    _, rows, _, _ = short_run
+    for key, row in rows.items():
+        assert row["mean_position_error_fraction"] <= 0.005, key
+        assert row["reach"] == pytest.approx(0.85)
+
+
+def test_soft_goals_beat_lazy_where_attainable(short_run):
+    _, rows, _, _ = short_run
+    lazy = rows[("lazy", "none")]["lazy_feasible_residuals"]
+    for mode in ("angle", "coupled", "flat", "top"):
+        for sched in ("fixed", "decay", "null-space"):
+            row = rows[(mode, sched)]
+            assert row["feasible_fraction"] > 0.5
+            assert row["secondary_residual_feasible"] < 0.2 * lazy[mode], (mode, sched)
+            assert row["residuals"] is not None
+    # where a goal cannot be met everywhere the residual left is what the kinematics allows
+    for mode in ("flat", "top"):
+        assert rows[(mode, "fixed")]["feasible_fraction"] < 1.0
+        assert rows[(mode, "decay")]["secondary_residual"] == pytest.approx(rows[(mode, "decay")]["secondary_optimum"], rel=0.05)
+        assert rows[(mode, "fixed")]["secondary_residual"] < rows[("lazy", "none")]["residuals"][{"flat": "c9_deg", "top": "c10_deg"}[mode]]
+
+
+def test_decaying_schedule_does_not_compromise_the_position(short_run):
+    _, rows, _, _ = short_run
+    lazy = rows[("lazy", "none")]
+    for mode in ("angle", "coupled", "flat", "top"):
+        decay = rows[(mode, "decay")]
+        assert decay["mean_manifold_position_error"] < 1e-6       # the primary goal met on the network
+        assert decay["mean_position_error"] <= lazy["mean_position_error"] + 1e-4   # within its FK approximation
+        assert decay["mean_position_error"] <= rows[(mode, "fixed")]["mean_position_error"] + 1e-6
+
+
+def test_angle_mode_holds_the_given_joint(short_run):
+    _, _, tracks, _ = short_run
+    np.testing.assert_allclose(tracks[("angle", "fixed")].theta[:, 3], D(75), atol=1e-6)
+
+
+def test_lazy_mode_moves_least(short_run):
+    _, rows, _, _ = short_run
+    lazy = rows[("lazy", "none")]["joint_travel"]
+    assert all(row["joint_travel"] >= lazy - 15.0 for row in rows.values())   # degrees
+
+
+def test_mode_goal_rejects_bad_input():
+    with pytest.raises(ValueError, match="mode"):
+        arm.mode_goal("sideways")
+    with pytest.raises(ValueError, match="2, 3 or 4"):
+        arm.mode_goal("angle", joint=1)
+    with pytest.raises(ValueError, match="outside"):
+        arm.mode_goal("angle", joint=3, angle_deg=120)

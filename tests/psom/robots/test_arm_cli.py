@@ -1,0 +1,61 @@
+"""``psom arm``: the JSON report's fields and one-line errors (exit 2) for bad input."""
+
+import json
+
+import pytest
+
+from psom.cli import main
+
+FIELDS = ("mode", "schedule", "mean_position_error", "max_position_error", "reach",
+          "secondary_residual", "joint_travel")
+
+
+def test_json_report_fields(capsys):
+    assert main(["arm", "--mode", "flat", "--schedule", "both", "--points", "12", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [(r["mode"], r["schedule"]) for r in out["modes"]] == [("flat", "fixed"), ("flat", "decay")]
+    assert [(r["mode"], r["schedule"]) for r in out["baseline"]] == [("flat", "null-space")]
+    for row in out["modes"] + out["baseline"]:
+        for f in FIELDS:
+            assert f in row, f
+        assert row["reach"] == pytest.approx(0.85)
+        assert 0 <= row["mean_position_error"] <= row["max_position_error"] < 0.1     # metres
+        assert row["secondary_unit"] == "deg" and row["secondary_residual"] >= 0
+        assert row["joint_travel"] > 0 and row["points"] == 12
+    assert out["network"]["shape"] == [5, 5, 5, 5] and out["network"]["dimension"] == 10
+
+
+def test_lazy_row_has_no_goal_and_schedule_none(capsys):
+    assert main(["arm", "--mode", "lazy", "--schedule", "decay", "--points", "10", "--no-baseline", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (row,) = out["modes"]
+    assert row["schedule"] == "none" and row["secondary_residual"] is None
+    assert out["baseline"] == []
+    assert set(row["lazy_feasible_residuals"]) == {"angle", "coupled", "flat", "top"}
+
+
+def test_table_and_figure(tmp_path, capsys):
+    png = tmp_path / "arm.png"
+    assert main(["arm", "--mode", "top", "--schedule", "decay", "--points", "10", "--figure", str(png)]) == 0
+    text = capsys.readouterr().out
+    assert "top" in text and "null-space" in text and str(png) in text
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--mode", "sideways"], "--mode must be one of"),
+    (["--schedule", "sometimes"], "--schedule must be one of"),
+    (["--points", "many"], "--points must be an integer"),
+    (["--points", "3"], "--points must be at least 8"),
+    (["--joint", "1"], "--joint must be 2, 3 or 4"),
+    (["--angle", "abc"], "--angle must be a number"),
+    (["--joint", "3", "--angle", "150"], "outside theta3's range"),
+    (["--nodes", "random"], "--nodes must be one of"),
+    (["--figure", "arm.jpg"], "--figure must name a .png"),
+    (["--figure", "/no/such/folder/arm.png"], "does not exist"),
+])
+def test_bad_input_exits_2_with_one_line(argv, message, capsys):
+    assert main(["arm", *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert err.count("\n") == 1 and err.startswith("psom arm: error:")
