@@ -1,0 +1,231 @@
+"""The CNN fingertip detector: coarse to fine, with sub-pixel soft-argmax.
+
+Stage 1 (``CoarseNet``) sees the whole image at an eighth of its resolution
+(80×60 for 640×480): it says whether a hand is there, gives each tip's
+visibility and a heatmap per tip (one cell = 16 full-resolution pixels) whose
+soft-argmax is the coarse tip position.
+
+Stage 2 (``FineNet``) sees a full-resolution crop (``CROP``×``CROP`` pixels)
+centred on each coarse tip; it has one heatmap per finger at half the crop's
+resolution and the channel of the crop's own finger gives, by soft-argmax,
+the tip to a fraction of a pixel, plus a second visibility opinion.
+
+The per-tip confidence is the sigmoid of the mean of the two stages'
+visibility logits; a frame whose hand probability is below one half reports
+``hand = False`` and zero confidence.
+"""
+
+from __future__ import annotations
+
+import os
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+from .common import DATA_DIR, N_TIPS, Detections, as_batch
+
+__all__ = ["CNNDetector", "CoarseNet", "FineNet", "soft_argmax", "DOWN", "CROP", "DEFAULT_WEIGHTS",
+           "coarse_to_full", "full_to_coarse"]
+
+DOWN = 8  # stage-1 input is the image shrunk by this factor
+CROP = 40  # stage-2 crop side in full-resolution pixels
+DEFAULT_WEIGHTS = os.path.join(DATA_DIR, "detector_cnn.pt")
+
+
+def _cbr(cin, cout, k=3, s=1, d=1):
+    return nn.Sequential(nn.Conv2d(cin, cout, k, s, padding=d * (k // 2), dilation=d, bias=False),
+                         nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+
+
+def soft_argmax(logits):
+    """Expected (x, y) under ``softmax`` over each map of ``logits`` (N, C, H, W).
+
+    Returns (N, C, 2) in cell units (cell centres at integers, x along W).
+    """
+    n, c, h, w = logits.shape
+    p = torch.softmax(logits.reshape(n, c, h * w), dim=-1).reshape(n, c, h, w)
+    xs = torch.arange(w, dtype=logits.dtype, device=logits.device)
+    ys = torch.arange(h, dtype=logits.dtype, device=logits.device)
+    x = (p.sum(2) * xs).sum(-1)
+    y = (p.sum(3) * ys).sum(-1)
+    return torch.stack([x, y], dim=-1)
+
+
+class _Backbone(nn.Module):
+    """Three stride-2 levels with dilated context and a top-down merge to 1/4.
+
+    ``c = (c1, c2, c3, c4)``: channels at 1/2 (stem and, when ``c2``, one more
+    3×3 block), at 1/4 and at 1/8 (two dilated blocks for context).
+    """
+
+    def __init__(self, c):
+        super().__init__()
+        c1, c2, c3, c4 = c
+        self.stem = _cbr(3, c1, s=2)  # 1/2
+        self.b1 = _cbr(c1, c2) if c2 else nn.Identity()
+        self.d2 = _cbr(c2 or c1, c3, s=2)  # 1/4
+        self.b2 = _cbr(c3, c3)
+        self.d3 = _cbr(c3, c4, s=2)  # 1/8
+        self.b3 = _cbr(c4, c4, d=2)
+        self.b4 = _cbr(c4, c4, d=4)
+        self.lat = nn.Conv2d(c4, c3, 1)
+        self.merge = _cbr(c3, c3)
+        self.half_channels = c2 or c1
+        self.out_channels = c3
+        self.pool_channels = 2 * c4
+
+    def forward(self, x):
+        x = (x - 128.0) * (1.0 / 64.0)
+        f1 = self.b1(self.stem(x))
+        f2 = self.b2(self.d2(f1))
+        f3 = self.b4(self.b3(self.d3(f2)))
+        up = nn.functional.interpolate(self.lat(f3), size=f2.shape[-2:], mode="nearest")
+        m = self.merge(f2 + up)
+        pooled = torch.cat([f3.mean((2, 3)), f3.amax((2, 3))], dim=1)
+        return f1, m, pooled
+
+
+class _TipNet(nn.Module):
+    """Image -> five tip heatmaps at 1/2 of the input resolution and pooled classification logits."""
+
+    stride = 2  # heatmap cell in input pixels
+
+    def __init__(self, channels, n_cls):
+        super().__init__()
+        self.body = _Backbone(channels)
+        c1 = self.body.half_channels
+        self.up = _cbr(self.body.out_channels, c1, k=1)
+        self.skip = nn.Conv2d(c1, c1, 1)
+        self.head = nn.Conv2d(c1, N_TIPS, 3, padding=1)
+        self.cls = nn.Linear(self.body.pool_channels, n_cls)
+
+    def forward(self, x):
+        f1, m, pooled = self.body(x)
+        up = nn.functional.interpolate(self.up(m), size=f1.shape[-2:], mode="bilinear", align_corners=False)
+        h = self.head(torch.relu(up + self.skip(f1)))
+        return h, self.cls(pooled)
+
+
+class CoarseNet(_TipNet):
+    """Whole image at 1/``DOWN`` -> heatmaps (5, H/2, W/2) and logits: visibility (5) and hand (1)."""
+
+    def __init__(self):
+        super().__init__((16, 16, 32, 48), N_TIPS + 1)
+
+
+class FineNet(_TipNet):
+    """A full-resolution ``CROP`` crop -> heatmaps (5, CROP/2, CROP/2) and visibility logits (5)."""
+
+    def __init__(self):
+        super().__init__((16, 16, 32, 48), N_TIPS)
+
+
+def coarse_to_full(cell_xy):
+    """Heatmap-cell coordinates of the coarse net -> full-resolution pixels."""
+    s = DOWN * CoarseNet.stride
+    return cell_xy * s + (s - 1) / 2.0
+
+
+def full_to_coarse(xy):
+    s = DOWN * CoarseNet.stride
+    return (xy - (s - 1) / 2.0) / s
+
+
+def fine_to_crop(cell_xy):
+    """Fine-net heatmap cells -> pixels of the crop."""
+    s = FineNet.stride
+    return cell_xy * s + (s - 1) / 2.0
+
+
+def crop_to_fine(xy):
+    s = FineNet.stride
+    return (xy - (s - 1) / 2.0) / s
+
+
+def crop_origins(xy, width, height, size=CROP):
+    """Integer top-left corners of ``size`` crops centred on ``xy`` (..., 2), kept inside the image."""
+    o = np.rint(np.asarray(xy, dtype=np.float64) - size / 2.0).astype(np.int64)
+    o[..., 0] = np.clip(o[..., 0], 0, max(0, width - size))
+    o[..., 1] = np.clip(o[..., 1], 0, max(0, height - size))
+    return o
+
+
+def shrink(images):
+    """(B, H, W, 3) uint8 -> (B, H/DOWN, W/DOWN, 3) uint8 by area averaging."""
+    b, h, w, _ = images.shape
+    size = (max(1, w // DOWN), max(1, h // DOWN))
+    out = np.empty((b, size[1], size[0], 3), np.uint8)
+    for i in range(b):
+        out[i] = cv2.resize(images[i], size, interpolation=cv2.INTER_AREA)
+    return out
+
+
+def _fuse(module):
+    """Fold every Conv2d+BatchNorm2d pair of ``_cbr`` blocks (eval mode, in place)."""
+    for name, child in module.named_children():
+        if isinstance(child, nn.Sequential) and len(child) == 3 and isinstance(child[1], nn.BatchNorm2d):
+            setattr(module, name, nn.Sequential(fuse_conv_bn_eval(child[0], child[1]), child[2]))
+        else:
+            _fuse(child)
+    return module
+
+
+def _to_tensor(batch_hwc):
+    return torch.from_numpy(batch_hwc).permute(0, 3, 1, 2).float()
+
+
+class CNNDetector:
+    """Coarse-to-fine CNN fingertip detector (see the module docstring)."""
+
+    def __init__(self, coarse, fine, threads=None):
+        self.coarse = _fuse(coarse.eval())
+        self.fine = _fuse(fine.eval())
+        for p in list(self.coarse.parameters()) + list(self.fine.parameters()):
+            p.requires_grad_(False)
+        self.threads = threads
+
+    @classmethod
+    def load(cls, path=None, threads=None):
+        """Load the weights written by ``tools/train_detector.py`` (default: the committed ones)."""
+        path = DEFAULT_WEIGHTS if path is None else os.fspath(path)
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"no CNN detector weights at {path}: run tools/train_detector.py")
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        coarse, fine = CoarseNet(), FineNet()
+        coarse.load_state_dict({k[7:]: v for k, v in state.items() if k.startswith("coarse.")})
+        fine.load_state_dict({k[5:]: v for k, v in state.items() if k.startswith("fine.")})
+        return cls(coarse, fine, threads=threads)
+
+    @torch.inference_mode()
+    def detect(self, images):
+        """Fingertips in ``images`` ((H, W, 3) or (B, H, W, 3) uint8 RGB) -> :class:`Detections`."""
+        if self.threads:
+            torch.set_num_threads(self.threads)
+        imgs = as_batch(images)
+        b, h, w, _ = imgs.shape
+        heat, cls = self.coarse(_to_tensor(shrink(imgs)))
+        coarse_xy = coarse_to_full(soft_argmax(heat)).numpy().astype(np.float64)  # (B, 5, 2)
+        hand_p = torch.sigmoid(cls[:, N_TIPS]).numpy()
+        vis_coarse = cls[:, :N_TIPS].numpy()
+        hand = hand_p >= 0.5
+        xy = coarse_xy.copy()
+        conf = np.zeros((b, N_TIPS))
+        idx = np.flatnonzero(hand)
+        if len(idx):
+            orig = crop_origins(coarse_xy[idx], w, h)  # (n, 5, 2)
+            crops = np.empty((len(idx), N_TIPS, CROP, CROP, 3), np.uint8)
+            for j, i in enumerate(idx):
+                for k in range(N_TIPS):
+                    x0, y0 = orig[j, k]
+                    crops[j, k] = imgs[i, y0:y0 + CROP, x0:x0 + CROP]
+            fh, fcls = self.fine(_to_tensor(crops.reshape(-1, CROP, CROP, 3)))
+            fh = fh.reshape(len(idx), N_TIPS, N_TIPS, *fh.shape[-2:])
+            own = torch.diagonal(fh, dim1=1, dim2=2).permute(0, 3, 1, 2)  # (n, 5, h, w)
+            fxy = fine_to_crop(soft_argmax(own)).numpy().astype(np.float64)
+            xy[idx] = fxy + orig
+            fvis = torch.diagonal(fcls.reshape(len(idx), N_TIPS, N_TIPS), dim1=1, dim2=2).numpy()
+            conf[idx] = 1.0 / (1.0 + np.exp(-0.5 * (vis_coarse[idx] + fvis)))
+        return Detections(xy=xy, confidence=conf, hand=hand)

@@ -1,0 +1,50 @@
+"""Shared pieces of the fingertip detectors: the result type and input checks."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Detections", "as_batch", "DATA_DIR", "N_TIPS"]
+
+N_TIPS = 5
+# the committed weights live in the repository's data/ folder
+DATA_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "data")
+
+
+@dataclass
+class Detections:
+    """Fingertips found in a batch of images.
+
+    Attributes
+    ----------
+    xy : (B, 5, 2) float
+        Pixel coordinates in the input image (x right, y down, pixel centres
+        at integers), finger order ``grefit.hand.FINGERS``.
+    confidence : (B, 5) float in [0, 1]
+        How sure the detector is that each tip is visible where it says.
+    hand : (B,) bool
+        Whether a hand is in the image at all; where False, ``xy`` is
+        meaningless and ``confidence`` is 0.
+    """
+
+    xy: np.ndarray
+    confidence: np.ndarray
+    hand: np.ndarray
+
+    def __len__(self):
+        return len(self.hand)
+
+
+def as_batch(images):
+    """``(H, W, 3)`` or ``(B, H, W, 3)`` uint8 RGB -> contiguous ``(B, H, W, 3)`` uint8."""
+    a = np.asarray(images)
+    if a.ndim == 3:
+        a = a[None]
+    if a.ndim != 4 or a.shape[-1] != 3:
+        raise ValueError(f"images must be (H, W, 3) or (B, H, W, 3) RGB, got shape {a.shape}")
+    if a.dtype != np.uint8:
+        raise ValueError(f"images must be uint8, got {a.dtype}")
+    return np.ascontiguousarray(a)

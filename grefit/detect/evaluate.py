@@ -1,0 +1,112 @@
+"""Held-out evaluation of the fingertip detectors on fresh renders.
+
+The held-out frames come from :func:`grefit.synth.render_stereo` with the
+renderer's own random styles (:meth:`grefit.render.RenderStyle.random`:
+backgrounds, light, skin, noise, blur), postures of the training family and
+the palm moderately moved around the default placement; a few frames have no
+hand.  Only the left view (640×480 with the default rig) is detected.
+
+Per detector:
+
+* pixel errors (mean, median, 95th percentile, max) over the visible tips
+  that the detector reports (hand found, confidence >= 0.5);
+* ``miss_rate``: visible tips it does not report;
+* ``false_tip_rate``: hidden or out-of-image tips it reports as visible;
+* ``hand_accuracy``: hand / no-hand decisions that are right;
+* ``ms_per_frame``: wall time of ``detect`` on one frame (batch 1, median of
+  the frames), and ``ms_per_frame_batch16`` in batches of 16.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["heldout_set", "evaluate_detector", "evaluate", "EVAL_SEED"]
+
+EVAL_SEED = 20260  # the training renders use other seeds (tools/train_detector.py: 0)
+CONF_THRESHOLD = 0.5
+
+
+def heldout_set(n, seed=EVAL_SEED, trans_m=0.02, rot_deg=15.0, p_no_hand=0.05):
+    """Render ``n`` held-out left views; returns (images (n, H, W, 3), tips (n, 5, 2), visible (n, 5), hand (n,))."""
+    from grefit.render import Renderer, RenderStyle
+    from grefit.rig import default_rig
+    from grefit.synth import render_stereo
+
+    from .data import SceneSampler
+
+    rig = default_rig()
+    renderer = Renderer(*rig.image_size)
+    sampler = SceneSampler(trans_m=trans_m, rot_deg=rot_deg, p_no_hand=p_no_hand)
+    rng = np.random.default_rng(seed)
+    w, h = rig.image_size
+    images = np.zeros((n, h, w, 3), np.uint8)
+    tips = np.zeros((n, 5, 2))
+    visible = np.zeros((n, 5), bool)
+    hand = np.zeros(n, bool)
+    for i in range(n):
+        angles, pose, _, no_hand = sampler.scene(rng)
+        style = RenderStyle.random(rng)
+        left, _, label = render_stereo(angles, rig, pose, style=style, renderer=renderer, rng=rng)
+        images[i] = left
+        if not no_hand:
+            tips[i] = label["pixels_left"]
+            visible[i] = label["visible"]
+            hand[i] = True
+    return images, tips, visible, hand
+
+
+def _time_detect(detector, images, batch):
+    """Median milliseconds per frame of ``detect`` over the frames, in batches of ``batch``."""
+    detector.detect(images[:batch])  # warm-up (allocations, primitive caches)
+    detector.detect(images[:batch])
+    times = []
+    for j in range(0, len(images) - batch + 1, batch):
+        t0 = time.perf_counter()
+        detector.detect(images[j:j + batch])
+        times.append((time.perf_counter() - t0) * 1000.0 / batch)
+    return float(np.median(times)) if times else float("nan")
+
+
+def evaluate_detector(name, detector, images, tips, visible, hand):
+    """Scores of one detector on a held-out set (see the module docstring)."""
+    det = detector.detect(images)
+    ms1 = _time_detect(detector, images, 1)
+    ms16 = _time_detect(detector, images, 16) if len(images) >= 16 else None
+    reported = det.hand[:, None] & (det.confidence >= CONF_THRESHOLD)
+    vis = visible & hand[:, None]
+    err = np.linalg.norm(det.xy - tips, axis=-1)
+    found = vis & reported
+    e = err[found]
+    n_vis = int(vis.sum())
+    hidden = hand[:, None] & ~visible
+
+    def stat(f):
+        return round(float(f(e)), 3) if len(e) else None
+
+    return {
+        "name": name,
+        "mean_px": stat(np.mean),
+        "median_px": stat(np.median),
+        "p95_px": stat(lambda a: np.percentile(a, 95)),
+        "max_px": stat(np.max),
+        "miss_rate": round(float((vis & ~reported).sum() / max(n_vis, 1)), 4),
+        "false_tip_rate": round(float((hidden & reported).sum() / max(int(hidden.sum()), 1)), 4),
+        "hand_accuracy": round(float((det.hand == hand).mean()), 4),
+        "ms_per_frame": round(ms1, 3),
+        "ms_per_frame_batch16": None if ms16 is None else round(ms16, 3),
+        "n_visible_tips": n_vis,
+    }
+
+
+def evaluate(detectors, n=200, seed=EVAL_SEED):
+    """``detectors``: list of (name, detector).  Returns the ``detect-eval`` report dict."""
+    import torch
+
+    torch.set_num_threads(2)
+    images, tips, visible, hand = heldout_set(n, seed)
+    rows = [evaluate_detector(name, d, images, tips, visible, hand) for name, d in detectors]
+    return {"n_frames": int(n), "seed": int(seed), "image_size": [int(images.shape[2]), int(images.shape[1])],
+            "detectors": rows}

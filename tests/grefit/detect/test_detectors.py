@@ -1,0 +1,101 @@
+"""The committed detector weights: they load, keep the detect() contract, and find rendered tips."""
+
+import numpy as np
+import pytest
+import torch
+
+from grefit.detect import CNNDetector, Detections, LLMDetector
+from grefit.detect.cnn import DEFAULT_WEIGHTS
+from grefit.detect.hierarchy import DEFAULT_LLM_WEIGHTS
+
+
+@pytest.fixture(scope="module")
+def cnn():
+    torch.set_num_threads(2)
+    return CNNDetector.load()
+
+
+@pytest.fixture(scope="module")
+def llm():
+    return LLMDetector.load()
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    from grefit.render import Renderer, RenderStyle
+    from grefit.rig import default_palm_pose, default_rig
+    from grefit.synth import GESTURES, render_stereo
+
+    rig = default_rig()
+    r = Renderer(*rig.image_size)
+    out = []
+    for name, bg in (("open", "plain"), ("spread", "clutter"), ("relaxed", "noise")):
+        left, _, label = render_stereo(GESTURES[name], rig, default_palm_pose(), style=RenderStyle(background=bg, seed=4),
+                                       renderer=r)
+        out.append((left, label))
+    return out
+
+
+def test_weights_are_committed_and_small():
+    import os
+
+    for p in (DEFAULT_WEIGHTS, DEFAULT_LLM_WEIGHTS):
+        assert os.path.isfile(p)
+    assert os.path.getsize(DEFAULT_WEIGHTS) + os.path.getsize(DEFAULT_LLM_WEIGHTS) <= 5 * 1024 * 1024
+
+
+@pytest.mark.parametrize("which", ["cnn", "llm"])
+def test_detect_shape_contract(which, cnn, llm):
+    det = cnn if which == "cnn" else llm
+    rng = np.random.default_rng(0)
+    one = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    d1 = det.detect(one)
+    assert isinstance(d1, Detections)
+    assert d1.xy.shape == (1, 5, 2) and d1.confidence.shape == (1, 5) and d1.hand.shape == (1,)
+    assert d1.hand.dtype == bool
+    batch = rng.integers(0, 256, (3, 480, 640, 3), dtype=np.uint8)
+    d3 = det.detect(batch)
+    assert d3.xy.shape == (3, 5, 2) and d3.confidence.shape == (3, 5) and d3.hand.shape == (3,)
+    assert ((d3.confidence >= 0) & (d3.confidence <= 1)).all()
+    with pytest.raises(ValueError):
+        det.detect(np.zeros((480, 640), np.uint8))
+    with pytest.raises(ValueError):
+        det.detect(np.zeros((480, 640, 3), np.float32))
+
+
+@pytest.mark.parametrize("which", ["cnn", "llm"])
+def test_no_hand_on_blank_images(which, cnn, llm):
+    det = cnn if which == "cnn" else llm
+    blank = np.stack([np.zeros((480, 640, 3), np.uint8), np.full((480, 640, 3), 128, np.uint8),
+                      np.full((480, 640, 3), 255, np.uint8)])
+    d = det.detect(blank)
+    assert not d.hand.any()
+    assert (d.confidence == 0).all()
+
+
+def test_cnn_finds_rendered_tips(cnn, rendered):
+    imgs = np.stack([im for im, _ in rendered])
+    d = cnn.detect(imgs)
+    assert d.hand.all()
+    for j, (_, label) in enumerate(rendered):
+        vis = label["visible"]
+        err = np.linalg.norm(d.xy[j] - label["pixels_left"], axis=1)[vis]
+        assert np.median(err) < 2.0, err
+        assert (d.confidence[j][vis] > 0.5).mean() >= 0.8
+
+
+def test_batched_matches_single(cnn, rendered):
+    imgs = np.stack([im for im, _ in rendered])
+    d = cnn.detect(imgs)
+    for j in range(len(imgs)):
+        dj = cnn.detect(imgs[j])
+        assert np.allclose(dj.xy[0], d.xy[j], atol=1e-3)
+
+
+def test_llm_finds_the_hand(llm, rendered):
+    imgs = np.stack([im for im, _ in rendered])
+    d = llm.detect(imgs)
+    assert d.hand.all()
+    for j, (_, label) in enumerate(rendered):
+        err = np.linalg.norm(d.xy[j] - label["pixels_left"], axis=1)[label["visible"]]
+        assert np.median(err) < 40.0, err

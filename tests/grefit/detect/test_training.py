@@ -1,0 +1,67 @@
+"""A tiny training on a few rendered images: the losses fall; the LLM hierarchy trains and loads."""
+
+import numpy as np
+import pytest
+import torch
+
+from grefit.detect import LLMDetector
+from grefit.detect.data import load_dataset, render_dataset
+from grefit.detect.hierarchy import train_llm_detector
+from grefit.detect.train import jitter_crops, train_coarse, train_fine
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    torch.set_num_threads(2)
+    root = tmp_path_factory.mktemp("renders")
+    folder = render_dataset(16, seed=3, root=str(root), n_backgrounds=4)
+    return load_dataset(folder)
+
+
+def test_rendered_dataset_is_consistent(tiny):
+    n = tiny["meta"]["n"]
+    assert tiny["small"].shape == (n, 60, 80, 3)
+    assert tiny["crops"].shape[:2] == (n, 5)
+    vis = np.asarray(tiny["visible"])
+    assert vis.any()
+    # a stored crop contains its tip wherever the tip is in the image
+    tips, org = np.asarray(tiny["tips"]), np.asarray(tiny["crop_org"])
+    rel = tips - org
+    size = tiny["crops"].shape[2]
+    assert ((rel[vis] >= -0.5) & (rel[vis] <= size - 0.5)).all()
+
+
+def test_jitter_crops_put_the_tip_where_they_say(tiny):
+    vis = np.asarray(tiny["visible"])
+    pairs = np.argwhere(vis)[:6]
+    crops, txy = jitter_crops(tiny, pairs, np.zeros((len(pairs), 2)), size=40)
+    assert crops.shape == (len(pairs), 40, 40, 3)
+    # centred crops: the tip sits near the middle unless the crop hit a border
+    assert (np.abs(txy - 19.5) <= 20.0).all()
+
+
+def test_coarse_loss_falls(tiny):
+    idx = np.arange(12)
+    _, hist = train_coarse(tiny, idx, epochs=20, batch=8, lr=3e-3, seed=0)
+    assert len(hist) == 20
+    assert np.mean(hist[-5:]) < 0.8 * np.mean(hist[:3])
+
+
+def test_fine_loss_falls(tiny):
+    idx = np.arange(12)
+    # crops displaced by up to 10 px: the untrained net's answer (the crop centre) is far off
+    pool = np.random.default_rng(0).uniform(-10, 10, (200, 2))
+    _, hist = train_fine(tiny, idx, err_pool=pool, epochs=40, batch=32, lr=3e-3, seed=0, max_steps=40)
+    assert np.mean(hist[-5:]) < 0.85 * np.mean(hist[:3])
+
+
+def test_llm_hierarchy_trains_saves_and_loads(tiny, tmp_path):
+    det, report = train_llm_detector(tiny, np.arange(12), np.arange(12, 16), nodes=(4, 3, 3), dims=(6, 6, 6),
+                                     epochs=(1, 2))
+    assert report["level0_val_px"] is not None
+    path = tmp_path / "llm.npz"
+    det.save(path)
+    back = LLMDetector.load(path)
+    img = np.asarray(tiny["crops"][0, 0])  # any image will do for the shape contract
+    a, b = det.detect(img), back.detect(img)
+    assert np.allclose(a.xy, b.xy, atol=1e-3) and a.xy.shape == (1, 5, 2)
