@@ -73,11 +73,10 @@ def _parse(args):
     return modes, schedules, points, joint, angle, nodes, figure
 
 
-def _fmt_res(row):
-    if row["secondary_residual"] is None:
-        return f"{'-':>9s} {'':5s}"
-    v = row["secondary_residual"]
-    return f"{v:9.4f} {row['secondary_unit']:5s}" if row["secondary_unit"] == "rad^2" else f"{v:9.2f} {row['secondary_unit']:5s}"
+def _residual(value, unit):
+    if value is None:
+        return "-"
+    return f"{value:.4f} {unit}" if unit == "rad^2" else f"{value:.2f} {unit}"
 
 
 def _print_table(report):
@@ -85,21 +84,22 @@ def _print_table(report):
     print(f"arm: links {report['arm']['links']} m, reach {report['arm']['reach']:.2f} m; "
           f"PSOM {'x'.join(map(str, net['shape']))} ({net['nodes']} nodes), "
           f"FK approximation {1e3 * net['fk_error_mean']:.2f} mm mean, {1e3 * net['fk_error_max']:.2f} mm max")
-    print(f"path: ellipse of {report['path']['points']} points")
-    head = (f"{'mode':8s} {'schedule':10s} {'mean err':>9s} {'% reach':>8s} {'max err':>9s} "
-            f"{'goal residual':>15s} {'where attainable':>16s} {'travel':>8s} {'ms/pt':>6s}")
-    print(head)
+    print(f"path: ellipse of {report['path']['points']} points; errors on the exact kinematics of the returned angles")
+    print(f"{'mode':8s} {'schedule':10s} {'mean err':>9s} {'% reach':>8s} {'max err':>9s} "
+          f"{'goal residual':>14s} {'where attainable':>22s} {'travel':>8s} {'ms/pt':>6s}")
     for row in report["modes"] + report["baseline"]:
-        feas = row.get("secondary_residual_feasible")
-        feas = f"{feas:10.4f} ({100 * row['feasible_fraction']:3.0f}%)" if feas is not None else f"{'-':>16s}"
+        unit = row["secondary_unit"]
+        feas = "-"
+        if row.get("secondary_residual_feasible") is not None:
+            feas = f"{_residual(row['secondary_residual_feasible'], unit)} ({100 * row['feasible_fraction']:.0f}% pts)"
         print(f"{row['mode']:8s} {row['schedule']:10s} {1e3 * row['mean_position_error']:6.3f} mm "
               f"{100 * row['mean_position_error_fraction']:7.3f}% {1e3 * row['max_position_error']:6.2f} mm "
-              f"{_fmt_res(row)} {feas:>16s} {row['joint_travel']:6.0f} deg"[:200] + f" {row['ms_per_point']:6.1f}")
+              f"{_residual(row['secondary_residual'], unit):>14s} {feas:>22s} "
+              f"{row['joint_travel']:4.0f} deg {row['ms_per_point']:6.1f}")
     for row in report["modes"] + report["baseline"]:
         if "lazy_feasible_residuals" in row:
-            lz = row["lazy_feasible_residuals"]
-            print(f"{row['mode']} ({row['schedule']}) where each goal is attainable: "
-                  + ", ".join(f"{m} {v:.4g}" for m, v in lz.items()))
+            print(f"lazy ({row['schedule']}) where each goal is attainable: "
+                  + ", ".join(f"{m} {v:.4g}" for m, v in row["lazy_feasible_residuals"].items()))
 
 
 def run(args):

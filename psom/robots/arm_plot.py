@@ -36,11 +36,11 @@ def draw_track(ax, theta, path, title="", every=None, strobes=12):
             ax.plot(*seg.T, color=colour, lw=1.6 if k else 2.5, alpha=0.75, solid_capstyle="round")
     tips = pts[:, -1]
     ax.plot(*np.vstack([tips, tips[:1]]).T, color="#55a868", lw=1.2)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title, fontsize=8, pad=0)
     ax.set_xlim(0.0, 0.7)
     ax.set_ylim(-0.35, 0.35)
     ax.set_zlim(0.0, 0.7)
-    ax.set_box_aspect((1.0, 1.0, 1.0))
+    ax.set_box_aspect((1.0, 1.0, 1.0), zoom=1.2)
     ax.view_init(elev=12, azim=-78)
     ax.tick_params(labelsize=6, pad=0)
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
@@ -66,7 +66,7 @@ def panels_figure(panels, path, fname, ncols=None, title=None, panel_size=2.6, d
         draw_track(ax, theta, path, name)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.9 if title else 0.94, wspace=0.0, hspace=0.18)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.03, top=0.80 if title else 0.84, wspace=0.0, hspace=0.22)
     fig.savefig(fname, dpi=dpi)
     plt.close(fig)
     return fname
