@@ -65,7 +65,7 @@ __all__ = [
     "MODES", "SCHEDULES", "NODE_KINDS", "FEASIBLE_TOL_DEG",
     "elevations", "forward", "joint_points", "jacobian", "embed", "embed_gradient",
     "self_motion", "node_axes", "search_margin", "build_psom", "fk_error",
-    "elliptical_path", "Goal", "mode_goal", "goal_residual", "goal_optimum",
+    "PATH_CENTER", "PATH_SEMI_AXES", "PATH_TILT_DEG", "elliptical_path", "Goal", "mode_goal", "goal_residual", "goal_optimum",
     "Track", "track_psom", "track_dls", "evaluate", "experiment",
 ]
 
@@ -560,6 +560,9 @@ def evaluate(path, track, goal, optimum=None):
     ``|c9|``, ``|c10|`` in degrees).  ``optimum`` (from :func:`goal_optimum`)
     adds what the kinematics allows: its mean, the fraction of points where the
     goal is attainable and the run's mean residual on those points.
+    ``joint_travel`` sums ``|theta_j(i+1) - theta_j(i)|`` over the path's
+    consecutive points and the joints (deg; the first move from the rest
+    posture is not counted).
     """
     path = np.asarray(path, dtype=float)
     th = track.theta
@@ -665,6 +668,6 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
         "path": {"points": int(n_points), "center": list(PATH_CENTER), "semi_axes": list(PATH_SEMI_AXES),
                  "tilt_deg": PATH_TILT_DEG},
     }
-    if "angle" in goals:
+    if "angle" in modes:
         report["angle_goal"] = {"joint": joint, "angle_deg": angle_deg}
     return report, tracks, path
