@@ -89,7 +89,7 @@ def _print_table(report):
           f"{'goal residual':>14s} {'where attainable':>22s} {'travel':>8s} {'ms/pt':>6s}")
     for row in report["modes"] + report["baseline"]:
         unit = row["secondary_unit"]
-        feas = "-"
+        feas = "-" if row.get("feasible_fraction") is None else "attainable nowhere"
         if row.get("secondary_residual_feasible") is not None:
             feas = f"{_residual(row['secondary_residual_feasible'], unit)} ({100 * row['feasible_fraction']:.0f}% pts)"
         print(f"{row['mode']:8s} {row['schedule']:10s} {1e3 * row['mean_position_error']:6.3f} mm "
