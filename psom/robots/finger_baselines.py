@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MLP_ARCHITECTURES", "Normaliser", "MLPBaseline", "RBFBaseline", "fit_mlp", "fit_rbf"]
+__all__ = ["MLP_ARCHITECTURES", "Normaliser", "merge_duplicates", "MLPBaseline", "RBFBaseline", "fit_mlp", "fit_rbf"]
 
 #: name -> hidden layer sizes (the paper's 3-50-3 and 3-100-3, and one with two hidden layers).
 MLP_ARCHITECTURES = {
@@ -28,8 +28,33 @@ MLP_ARCHITECTURES = {
     "mlp-3-30-30-3": (30, 30),
 }
 
-#: torch's intra-op threads for training and recall (the machines are shared).
-TORCH_THREADS = 2
+#: torch's intra-op threads for training and recall: one, since these nets are
+#: tiny and extra threads only spin on a shared machine (the brief allows 2 at most).
+TORCH_THREADS = 1
+
+
+def merge_duplicates(X, Y, decimals=6):
+    """Average the targets ``Y`` of coincident inputs ``X`` (rounded to ``decimals``).
+
+    The singular fully adducted pose maps several gyration angles to one
+    fingertip position, so an n x n x n training set holds n identical
+    inputs with different targets there.
+
+    Returns
+    -------
+    X_unique : (U, k), Y_mean : (U, l), floor : float
+        ``floor`` is the least mean squared error any function of ``X`` can
+        reach on (X, Y) (the spread of Y within the coincident groups).
+    """
+    X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
+    _, first, inverse = np.unique(np.round(X, decimals), axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    counts = np.bincount(inverse)
+    Ym = np.zeros((len(first), Y.shape[1]))
+    np.add.at(Ym, inverse, Y)
+    Ym /= counts[:, None]
+    floor = float(np.mean((Y - Ym[inverse]) ** 2))
+    return X[first], Ym, floor
 
 
 @dataclass
@@ -112,7 +137,7 @@ def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000):
     for seed in seeds:
         model = _mlp(hidden, seed)
         opt = torch.optim.LBFGS(model.parameters(), lr=1.0, max_iter=max_iter, max_eval=int(max_iter * 1.25),
-                                tolerance_grad=1e-9, tolerance_change=1e-15, history_size=50,
+                                tolerance_grad=1e-9, tolerance_change=1e-12, history_size=10,
                                 line_search_fn="strong_wolfe")
 
         def closure():
@@ -133,9 +158,11 @@ def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000):
     resid = out.predict(r) - theta
     out.info = {
         "training_loss": loss,
+        "training_loss_floor": merge_duplicates(xn.apply(r), yn.apply(theta))[2],
         "training_rms_deg": float(np.sqrt(np.mean(resid ** 2))),
         "seed": seed,
         "iterations": n_iter,
+        "converged": bool(n_iter < max_iter),
         "seed_losses": losses,
         "train_seconds": time.perf_counter() - t0,
     }
@@ -157,17 +184,24 @@ class RBFBaseline:
 
 
 def fit_rbf(r, theta, kernel="thin_plate_spline"):
-    """scipy.interpolate.RBFInterpolator (exact interpolation, degree-1 polynomial tail)."""
+    """scipy.interpolate.RBFInterpolator (exact interpolation, degree-1 polynomial tail).
+
+    Coincident inputs are merged first, their targets averaged (:func:`merge_duplicates`).
+    """
     from scipy.interpolate import RBFInterpolator
 
     t0 = time.perf_counter()
     xn, yn = Normaliser.fit(r), Normaliser.fit(theta)
-    interp = RBFInterpolator(xn.apply(r), yn.apply(theta), kernel=kernel)
+    # coincident inputs (the singular pose) would make the system singular
+    Xu, Yu, floor = merge_duplicates(xn.apply(r), yn.apply(theta))
+    interp = RBFInterpolator(Xu, Yu, kernel=kernel)
     out = RBFBaseline("rbf", interp, xn, yn)
     resid = out.predict(r) - theta
     out.info = {
         "kernel": kernel,
         "training_loss": float(np.mean((resid / yn.std) ** 2)),
+        "training_loss_floor": floor,
+        "merged_duplicates": int(len(r) - len(Xu)),
         "training_rms_deg": float(np.sqrt(np.mean(resid ** 2))),
         "train_seconds": time.perf_counter() - t0,
     }

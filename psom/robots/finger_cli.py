@@ -1,0 +1,211 @@
+"""``psom finger``: inverse kinematics of the hydraulic robot finger from n^3 samples.
+
+    psom finger [--n N] [--nodes equidistant|chebyshev] [--local K] [--test grid|random] [--json] [--figure PNG]
+    psom finger --compare [--test grid|random] [--max-n N] [--json]
+
+The first form builds one PSOM (or Local PSOM) from the n x n x n training set
+and back-transforms a test set; the second runs every method (PSOMs, Local
+PSOMs, MLPs, RBF) for n = 3 ... max-n, the table behind Walter's Fig. 8.3.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+from .._cli import UsageError
+
+N_RANGE = (2, 15)
+MAX_N_RANGE = (3, 12)
+
+
+def add_arguments(parser):
+    parser.add_argument("--n", type=int, default=None, help="nodes per joint of the training grid (default 3)")
+    parser.add_argument("--nodes", choices=("equidistant", "chebyshev"), default=None,
+                        help="node placement in joint space (default equidistant)")
+    parser.add_argument("--local", type=int, default=None, metavar="K",
+                        help="a Local PSOM with a K x K x K window (default: the full PSOM)")
+    parser.add_argument("--test", choices=("grid", "random"), default=None,
+                        help="test set: the 10x10x10 joint-grid 'banana' or random reachable positions "
+                             "(default grid; with --compare both)")
+    parser.add_argument("--points", type=int, default=500, help="random test positions (default 500)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random test set (default 0)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--figure", metavar="PNG", default=None,
+                        help="write the back-transformed test set in theta, c and r (Fig. 7c-e)")
+    parser.add_argument("--compare", action="store_true",
+                        help="the whole table: every method for n = 3 ... --max-n (takes minutes: MLP training)")
+    parser.add_argument("--max-n", type=int, default=10, help="with --compare: the largest n (default 10)")
+    parser.add_argument("--mlp-iter", type=int, default=5000,
+                        help="with --compare: L-BFGS iteration cap per MLP and seed (default 5000)")
+
+
+def _check(args):
+    if args.compare:
+        given = [f"--{k}" for k in ("n", "nodes", "local", "figure") if getattr(args, k) is not None]
+        if given:
+            raise UsageError(f"--compare runs every method and n; drop {', '.join(given)}")
+        if not MAX_N_RANGE[0] <= args.max_n <= MAX_N_RANGE[1]:
+            raise UsageError(f"--max-n must lie in {MAX_N_RANGE[0]}..{MAX_N_RANGE[1]}, got {args.max_n}")
+        if args.mlp_iter < 1:
+            raise UsageError(f"--mlp-iter must be >= 1, got {args.mlp_iter}")
+    else:
+        args.n = 3 if args.n is None else args.n
+        args.nodes = args.nodes or "equidistant"
+        if not N_RANGE[0] <= args.n <= N_RANGE[1]:
+            raise UsageError(f"--n must lie in {N_RANGE[0]}..{N_RANGE[1]}, got {args.n}")
+        if args.local is not None and not 2 <= args.local <= args.n:
+            raise UsageError(f"--local must lie in 2..n (n={args.n}), got {args.local}")
+        if args.figure is not None:
+            if not args.figure.lower().endswith(".png"):
+                raise UsageError(f"--figure must name a .png file, got {args.figure!r}")
+            parent = os.path.dirname(os.path.abspath(args.figure))
+            if not os.path.isdir(parent):
+                raise UsageError(f"--figure: no such directory {parent!r}")
+    if not 1 <= args.points <= 100_000:
+        raise UsageError(f"--points must lie in 1..100000, got {args.points}")
+
+
+def run(args):
+    _check(args)
+    return _compare(args) if args.compare else _single(args)
+
+
+def _single(args):
+    from . import finger_eval as E
+
+    test = args.test or "grid"
+    row = E.evaluate_psom(args.n, args.nodes, args.local, test, args.points, args.seed)
+    theta, pistons = row.pop("_theta"), row.pop("_pistons")
+    paper = {"mean_error_mm": E.PAPER["mean_error_mm"], "relative_error_percent": E.PAPER["relative_error_percent"],
+             "workspace_mm": E.PAPER["workspace_mm"], "nrms_table_8_1": E.PAPER["nrms"]["psom"].get(args.n)}
+    row["paper_3x3x3"] = paper
+    if args.figure:
+        from . import finger as F
+        from .finger_plots import plot_backtransform
+
+        truth = E.test_joints(test, args.points, args.seed)
+        kind = f"local {args.local}³ " if args.local else ""
+        plot_backtransform(theta, pistons, F.tip(theta), args.figure, grid_shape=(10, 10, 10) if test == "grid" else None,
+                           r_target=F.tip(truth),
+                           title=f"{args.n}×{args.n}×{args.n} {args.nodes} {kind}PSOM, {test} test set: "
+                                 f"mean error {row['mean_error_mm']:.2f} mm")
+        row["figure"] = args.figure
+    if args.json:
+        print(json.dumps(row))
+        return 0
+    kind = f"Local PSOM ({args.local}x{args.local}x{args.local} window)" if args.local else "PSOM"
+    print(f"{args.n}x{args.n}x{args.n} {args.nodes} {kind}: {row['test_points']} {test} test positions")
+    print(f"  mean Cartesian error {row['mean_error_mm']:.3f} mm = {row['relative_error_percent']:.3f} % of the "
+          f"{row['workspace_mm']:.1f} mm workspace (max {row['max_error_mm']:.3f} mm)")
+    print(f"  NRMS of theta {row['nrms']:.4f}, mean angle error {row['mean_angle_error_deg']:.3f} deg "
+          f"({row['singular_points']} near-singular targets judged in Cartesian space only)")
+    print(f"  {row['us_per_query']:.1f} us per query (batch), {100 * row['converged_fraction']:.1f} % converged")
+    mw = row["multiway"]
+    print("  the same network, other ways (mean / max error):")
+    for key, label in (("forward_theta_to_r", "theta -> r"), ("forward_theta_to_c", "theta -> c"),
+                       ("inverse_r_to_c", "r -> c"), ("pistons_c_to_r", "c -> r")):
+        print(f"    {label:11s} {mw[key]['mean_error_mm']:.4f} / {mw[key]['max_error_mm']:.4f} mm")
+    print(f"  paper (TUM finger, 3x3x3 PSOM): {paper['mean_error_mm']} mm = {paper['relative_error_percent']} % "
+          f"of {paper['workspace_mm']:.0f} mm" + (f"; Table 8.1 NRMS {paper['nrms_table_8_1']}" if paper["nrms_table_8_1"] else ""))
+    if args.figure:
+        print(f"  figure: {args.figure}")
+    return 0
+
+
+def _compare(args):
+    from . import finger_eval as E
+
+    tests = (args.test,) if args.test else E.TESTS
+    t0 = time.perf_counter()
+    progress = None if args.json else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    rows = E.compare(args.max_n, tests, args.points, args.seed, mlp_iter=args.mlp_iter, progress=progress)
+    summary = summarise(rows)
+    if args.json:
+        print(json.dumps({"rows": rows, "summary": summary, "seconds": time.perf_counter() - t0}))
+        return 0
+    for test in tests:
+        print(format_table(rows, test))
+        print()
+    for line in summary_lines(summary):
+        print(line)
+    print(f"({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def _key(row):
+    lab = row["method"]
+    if row["method"] in ("psom", "local-psom"):
+        lab += f" {row['nodes'][:4]}"
+    if row.get("local"):
+        lab += f" {row['local']}^3"
+    return lab
+
+
+def format_table(rows, test, key="mean_error_mm", fmt="{:8.3f}"):
+    """A text table: one line per method, one column per n (``key`` of each row)."""
+    rs = [r for r in rows if r["test"] == test]
+    ns = sorted({r["n"] for r in rs})
+    labels = list(dict.fromkeys(_key(r) for r in rs))
+    cell = {(_key(r), r["n"]): r for r in rs}
+    out = [f"{test} test set: mean Cartesian error (mm) | NRMS of theta, per knots per axis n",
+           f"{'method':22s}" + "".join(f"{'n=' + str(n):>18s}" for n in ns)]
+    for lab in labels:
+        line = f"{lab:22s}"
+        for n in ns:
+            r = cell.get((lab, n))
+            line += f"{'':>18s}" if r is None else f"{fmt.format(r[key]):>9s} |{r['nrms']:7.4f}"
+        out.append(line)
+    return "\n".join(out)
+
+
+def summarise(rows):
+    """The done-when figures of the 3x3x3 comparison and the n = 5 Chebyshev and Local PSOM checks."""
+    out = {}
+    for test in sorted({r["test"] for r in rows}):
+        rs = [r for r in rows if r["test"] == test]
+        ps = next((r for r in rs if r["method"] == "psom" and r["n"] == 3 and r["nodes"] == "equidistant"), None)
+        base = [r for r in rs if r["n"] == 3 and r["method"] not in ("psom", "local-psom")]
+        s = {}
+        if ps and base:
+            best_nrms = min(base, key=lambda r: r["nrms"])
+            best_err = min(base, key=lambda r: r["mean_error_mm"])
+            s.update({
+                "psom_3x3x3_mean_error_mm": ps["mean_error_mm"], "psom_3x3x3_nrms": ps["nrms"],
+                "psom_3x3x3_relative_error_percent": ps["relative_error_percent"],
+                "best_baseline_nrms": {"method": best_nrms["method"], "nrms": best_nrms["nrms"]},
+                "best_baseline_error": {"method": best_err["method"], "mean_error_mm": best_err["mean_error_mm"]},
+                "nrms_ratio": best_nrms["nrms"] / ps["nrms"],
+                "error_ratio": best_err["mean_error_mm"] / ps["mean_error_mm"],
+                "paper_nrms_ratio": 11.6,
+            })
+        ch5 = next((r for r in rs if r["method"] == "psom" and r["n"] == 5 and r["nodes"] == "chebyshev"), None)
+        if ch5:
+            s["chebyshev_5_relative_error_percent"] = ch5["relative_error_percent"]
+        for k in (2, 3, 4):
+            loc = sorted((r for r in rs if r["method"] == "local-psom" and r["local"] == k and r["nodes"] == "equidistant"),
+                         key=lambda r: r["n"])
+            if loc:
+                s[f"local_{k}_us_per_query_by_n"] = {r["n"]: r["us_per_query"] for r in loc}
+        out[test] = s
+    return out
+
+
+def summary_lines(summary):
+    lines = []
+    for test, s in summary.items():
+        if "nrms_ratio" in s:
+            lines.append(
+                f"{test}: 3x3x3 PSOM {s['psom_3x3x3_mean_error_mm']:.2f} mm ({s['psom_3x3x3_relative_error_percent']:.2f} %), "
+                f"NRMS {s['psom_3x3x3_nrms']:.3f}; best baseline NRMS {s['best_baseline_nrms']['nrms']:.3f} "
+                f"({s['best_baseline_nrms']['method']}): ratio {s['nrms_ratio']:.1f}x (paper 11.6x); "
+                f"error ratio {s['error_ratio']:.1f}x vs {s['best_baseline_error']['method']}")
+        if "chebyshev_5_relative_error_percent" in s:
+            lines.append(f"{test}: Chebyshev 5x5x5 PSOM relative error {s['chebyshev_5_relative_error_percent']:.3f} %")
+        for k in (2, 3, 4):
+            t = s.get(f"local_{k}_us_per_query_by_n")
+            if t:
+                lines.append(f"{test}: Local PSOM {k}^3 us/query by n: " + ", ".join(f"{n}:{v:.0f}" for n, v in t.items()))
+    return lines

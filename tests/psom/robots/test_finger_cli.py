@@ -1,0 +1,81 @@
+"""``psom finger``: JSON fields, the comparison table and user errors (exit 2)."""
+
+import json
+
+import pytest
+
+from psom.cli import main
+
+FIELDS = ("n", "nodes", "local", "test", "test_points", "mean_error_mm", "max_error_mm", "workspace_mm",
+          "relative_error_percent", "nrms", "mean_angle_error_deg", "us_per_query")
+
+
+def _json(capsys, argv):
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_n3_json_fields(capsys):
+    out = _json(capsys, ["finger", "--n", "3", "--json"])
+    for f in FIELDS:
+        assert f in out, f
+    assert (out["n"], out["nodes"], out["local"], out["test"], out["test_points"]) == (3, "equidistant", None, "grid", 1000)
+    assert out["method"] == "psom"
+    assert out["relative_error_percent"] == pytest.approx(100 * out["mean_error_mm"] / out["workspace_mm"])
+    assert 0 < out["mean_error_mm"] < out["max_error_mm"]
+    assert set(out["multiway"]) >= {"forward_theta_to_r", "inverse_r_to_theta", "inverse_r_to_c", "pistons_c_to_r"}
+    assert out["paper_3x3x3"]["mean_error_mm"] == 1.6
+
+
+def test_local_random_json_and_figure(capsys, tmp_path):
+    png = tmp_path / "f.png"
+    out = _json(capsys, ["finger", "--n", "4", "--nodes", "chebyshev", "--local", "2", "--test", "random",
+                         "--points", "40", "--json", "--figure", str(png)])
+    assert (out["local"], out["test"], out["test_points"], out["method"]) == (2, "random", 40, "local-psom")
+    assert png.stat().st_size > 1000
+
+
+def test_text_output(capsys):
+    assert main(["finger", "--n", "3", "--test", "random", "--points", "30"]) == 0
+    text = capsys.readouterr().out
+    assert "mean Cartesian error" in text and "1.6 mm" in text
+
+
+def test_compare_json_tiny(capsys):
+    out = _json(capsys, ["finger", "--compare", "--max-n", "3", "--test", "random", "--points", "30",
+                         "--mlp-iter", "5", "--json"])
+    rows = out["rows"]
+    methods = {r["method"] for r in rows}
+    assert methods == {"psom", "local-psom", "rbf", "mlp-3-50-3", "mlp-3-100-3", "mlp-3-30-30-3"}
+    for r in rows:
+        for f in FIELDS + ("method",):
+            assert f in r, (r["method"], f)
+        assert r["n"] == 3 and r["test"] == "random" and r["test_points"] == 30
+    assert all("training_loss" in r for r in rows if r["method"].startswith("mlp"))
+    assert "nrms_ratio" in out["summary"]["random"]
+
+
+@pytest.mark.parametrize("argv", [
+    ["--n", "1"],
+    ["--n", "40"],
+    ["--local", "4"],
+    ["--n", "5", "--local", "1"],
+    ["--figure", "out.txt"],
+    ["--figure", "/no/such/dir/f.png"],
+    ["--points", "0"],
+    ["--compare", "--n", "3"],
+    ["--compare", "--local", "2"],
+    ["--compare", "--max-n", "20"],
+    ["--compare", "--mlp-iter", "0"],
+])
+def test_user_errors_exit_2_with_one_line(capsys, argv):
+    assert main(["finger"] + argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("psom finger: error:") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv", [["--nodes", "uniform"], ["--test", "banana"], ["--n", "three"]])
+def test_argparse_errors_exit_2(capsys, argv):
+    with pytest.raises(SystemExit) as e:
+        main(["finger"] + argv)
+    assert e.value.code == 2

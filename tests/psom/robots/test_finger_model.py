@@ -1,0 +1,149 @@
+"""The finger model: forward kinematics, the cylinder linkage, data sets, benchmark queries."""
+
+import numpy as np
+import pytest
+
+from psom.robots import finger as F
+
+L1, L2, L3 = F.LINKS_MM
+LT = L1 + L2 + L3
+
+
+def test_link_lengths_are_110_percent_of_an_index_finger():
+    assert np.allclose(F.LINKS_MM, [1.1 * 185.0 * 0.245, 1.1 * 185.0 * 0.143, 1.1 * 185.0 * 0.097])
+    assert F.JOINT_RANGES_DEG.tolist() == [[-15.0, 15.0], [0.0, 90.0], [0.0, 90.0]]
+
+
+@pytest.mark.parametrize("theta, expected", [
+    ((0, 0, 0), (LT, 0, 0)),                                   # stretched
+    ((15, 0, 0), (LT * np.cos(np.radians(15)), LT * np.sin(np.radians(15)), 0)),
+    ((0, 90, 0), (0, 0, -LT)),                                 # fully adducted: on the gyration axis
+    ((0, 0, 90), (L1 - L3, 0, -L2)),                           # PIP 90, DIP 90 (KAPPA = 1)
+    ((0, 90, 90), (-L2, 0, -(L1 - L3))),                       # curled behind the base joint
+    ((-15, 90, 90), (-L2 * np.cos(np.radians(15)), L2 * np.sin(np.radians(15)), -(L1 - L3))),
+    ((0, 45, 0), (LT / np.sqrt(2), 0, -LT / np.sqrt(2))),
+])
+def test_forward_kinematics_hand_computed(theta, expected):
+    assert np.allclose(F.tip(np.array(theta, float)), expected, atol=1e-9)
+
+
+def test_forward_kinematics_batches_and_rejects_bad_shapes():
+    T = F.random_test_set(7, seed=3)
+    R = F.tip(T)
+    assert R.shape == (7, 3)
+    assert np.allclose(R[2], F.tip(T[2]))
+    assert np.allclose(np.linalg.norm(F.tip(T[:, :]) * [1, 1, 1], axis=1) <= LT + 1e-9, True)
+    with pytest.raises(ValueError):
+        F.tip(np.zeros(4))
+
+
+def test_singular_pose_does_not_depend_on_gyration():
+    T = np.c_[np.linspace(-15, 15, 7), np.full(7, 90.0), np.zeros(7)]
+    R = F.tip(T)
+    assert np.allclose(R, R[0], atol=1e-9)
+    assert np.allclose(F.lever_arm(R), 0.0, atol=1e-9)
+    assert F.lever_arm(F.tip(np.array([0.0, 0.0, 0.0]))) == pytest.approx(LT)
+
+
+@pytest.mark.parametrize("i", [0, 1, 2])
+def test_stroke_from_the_linkage_matches_the_law_of_cosines(i):
+    cyl = F.CYLINDERS[i]
+    lo, hi = F.JOINT_RANGES_DEG[i]
+    theta = np.linspace(lo, hi, 11)
+    # the two mounting points as vectors about the joint axis
+    phi = np.radians(cyl.phi0 + theta)
+    A = np.c_[np.full_like(phi, cyl.b), np.zeros_like(phi)]
+    B = cyl.a * np.c_[np.cos(phi), np.sin(phi)]
+    assert np.allclose(cyl.length(theta), np.linalg.norm(A - B, axis=1))
+    assert np.allclose(cyl.length(theta), np.sqrt(cyl.a ** 2 + cyl.b ** 2 - 2 * cyl.a * cyl.b * np.cos(phi)))
+    c = cyl.piston(theta)
+    assert c[0] == pytest.approx(0.0)
+    assert np.all(np.diff(c) > 0)                           # monotonic over the range
+    assert np.allclose(cyl.angle(c), theta, atol=1e-9)    # and invertible
+    assert 0.0 < np.radians(cyl.phi0 + lo) and np.radians(cyl.phi0 + hi) < np.pi
+
+
+def test_piston_strokes_and_round_trip():
+    strokes = F.pistons(F.JOINT_RANGES_DEG[:, 1])
+    assert np.allclose(strokes, [4.05, 14.08, 9.59], atol=0.01)
+    T = F.random_test_set(20, seed=1)
+    assert np.allclose(F.joints_from_pistons(F.pistons(T)), T, atol=1e-9)
+
+
+def test_embedding_orders_theta_c_r():
+    T = F.random_test_set(5, seed=2)
+    X = F.embed(T)
+    assert X.shape == (5, 9)
+    assert np.allclose(X[:, F.THETA], T) and np.allclose(X[:, F.PISTONS], F.pistons(T))
+    assert np.allclose(X[:, F.TIP], F.tip(T))
+
+
+def test_workspace_length_is_the_largest_tip_distance():
+    ws = F.workspace_length()
+    R = F.tip(F.grid_test_set(10))
+    d = np.sqrt(((R[:, None] - R[None]) ** 2).sum(-1)).max()
+    assert d <= ws + 1e-9 and ws < d + 1.0
+    assert 140.0 < ws < 170.0                               # the paper's finger: 160 mm
+
+
+def test_training_sets():
+    for n in (3, 5, 10):
+        axes, W = F.training_set(n)
+        assert W.shape == (n, n, n, 9)
+        assert [a[0] for a in axes] == [-15.0, 0.0, 0.0] and [a[-1] for a in axes] == [15.0, 90.0, 90.0]
+        assert np.allclose(W[1, 2, 0, :3], [axes[0][1], axes[1][2], axes[2][0]])
+    axes, W = F.training_set(4, "chebyshev")
+    z = np.cos(np.pi / 8)
+    assert np.allclose(axes[1][[0, -1]], [45 - 45 * z, 45 + 45 * z])
+    with pytest.raises(ValueError):
+        F.training_set(3, "uniform")
+
+
+def test_search_margin_covers_the_joint_ranges():
+    for nodes in F.NODE_KINDS:
+        for n in (3, 6):
+            net = F.build_psom(n, nodes)
+            lo, hi = net.box
+            span = F.JOINT_RANGES_DEG[:, 1] - F.JOINT_RANGES_DEG[:, 0]
+            assert np.all(lo <= F.JOINT_RANGES_DEG[:, 0] - 0.1 * span + 1e-9)
+            assert np.all(hi >= F.JOINT_RANGES_DEG[:, 1] + 0.1 * span - 1e-9)
+
+
+def test_test_sets():
+    G = F.grid_test_set()
+    assert G.shape == (1000, 3) and np.allclose(G.min(0), F.JOINT_RANGES_DEG[:, 0])
+    R1, R2 = F.random_test_set(500, 0), F.random_test_set(500, 0)
+    assert R1.shape == (500, 3) and np.array_equal(R1, R2)
+    assert np.all((R1 >= F.JOINT_RANGES_DEG[:, 0]) & (R1 <= F.JOINT_RANGES_DEG[:, 1]))
+
+
+def test_ik_queries():
+    r, theta, kind = F.ik_queries(100, np.random.default_rng(0), with_kind=True)
+    assert r.shape == theta.shape == (100, 3)
+    assert np.bincount(kind).tolist() == [34, 33, 33]
+    assert np.allclose(F.tip(theta), r)
+    lo, hi = F.JOINT_RANGES_DEG[:, 0], F.JOINT_RANGES_DEG[:, 1]
+    assert np.all((theta >= lo) & (theta <= hi))
+    border = theta[kind == 1]
+    near = np.minimum(border - lo, hi - border) <= 0.02 * (hi - lo) + 1e-12
+    assert np.all(near.any(axis=1))
+    assert np.all(F.lever_arm(r[kind == 2]) < 8.0)
+    r2, t2 = F.ik_queries(5, np.random.default_rng(0))
+    assert r2.shape == (5, 3) and t2.shape == (5, 3)
+    with pytest.raises(ValueError):
+        F.ik_queries(0, np.random.default_rng(0))
+
+
+def test_7d_embedding_and_benchmark_network():
+    T = F.random_test_set(4, seed=5)
+    X = F.finger_embedding_7d(T)
+    assert X.shape == (4, 7) and len(F.EMBEDDING_7D) == 7
+    assert np.allclose(X[:, 3:6], F.tip(T)) and np.allclose(X[:, 6], F.pistons(T)[:, 2])
+    net = F.ik_psom_7d()
+    assert net.shape == (4, 4, 5) and net.d == 7
+    r, theta = F.ik_queries(60, np.random.default_rng(1))
+    x = np.full((60, 7), np.nan)
+    x[:, 3:6] = r
+    res = net.complete(x, F.IK_WEIGHTS_7D)
+    err = np.linalg.norm(F.tip(res.x[:, :3]) - r, axis=1)
+    assert err.mean() < 0.3 and err.max() < 1.0

@@ -1,0 +1,157 @@
+"""Make the finger demo's figures and result tables in docs/ with one command.
+
+    .venv/bin/python tools/finger_figures.py [--out docs] [--from-json docs/finger_compare.json] [--max-n 10]
+
+Writes
+  finger_fig7ab.png      the 3x3x3 training set in theta and in r with lattice lines (paper Fig. 7a-b)
+  finger_fig7cde.png     the 10x10x10 grid set back-transformed by that PSOM in theta, c, r (Fig. 7c-e)
+  finger_fig83.png       error, NRMS and time per query vs knots per axis, every method, random set (Fig. 8.3)
+  finger_fig83_grid.png  the same on the joint-grid set
+  finger_compare.json    the `psom finger --compare --json` table the figures and tables come from
+and refreshes the generated tables in finger.md (between the finger-tables markers).
+
+The comparison trains 3 MLPs x 3 seeds for every n: several minutes on two
+cores.  --from-json reuses a saved table instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from psom.robots import finger as F  # noqa: E402
+from psom.robots import finger_eval as E  # noqa: E402
+from psom.robots.finger_cli import summarise  # noqa: E402
+from psom.robots.finger_plots import plot_backtransform, plot_error_vs_knots, plot_training_set  # noqa: E402
+
+START, END = "<!-- finger-tables:start -->", "<!-- finger-tables:end -->"
+
+
+def _row(rows, test, method, n, nodes="equidistant", local=None):
+    return next((r for r in rows if r["test"] == test and r["method"] == method and r["n"] == n
+                 and r["nodes"] == nodes and r.get("local") == local), None)
+
+
+def tables(rows, summary):
+    """Markdown tables of the results (for docs/finger.md)."""
+    out = []
+    methods = [("psom", "equidistant", None), ("psom", "chebyshev", None), ("local-psom", "equidistant", 2),
+               ("rbf", "equidistant", None), ("mlp-3-50-3", "equidistant", None), ("mlp-3-100-3", "equidistant", None),
+               ("mlp-3-30-30-3", "equidistant", None)]
+    for test in ("grid", "random"):
+        name = {"grid": "the 10×10×10 joint-grid set (1000 targets)", "random": "500 random reachable positions"}[test]
+        out += [f"**3×3×3 (27 samples), {name}**", "",
+                "| method | nodes | mean error mm | max error mm | % of workspace | NRMS θ | mean angle error ° | µs/query | training loss (floor) |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        for method, nodes, local in methods:
+            r = _row(rows, test, method, 3, nodes, local)
+            if r is None:
+                continue
+            label = method + (f" {local}³ window" if local else "")
+            loss = f"{r['training_loss']:.4f} ({r['training_loss_floor']:.4f})" if "training_loss" in r else "—"
+            out.append(f"| {label} | {nodes} | {r['mean_error_mm']:.2f} | {r['max_error_mm']:.2f} | "
+                       f"{r['relative_error_percent']:.2f} | {r['nrms']:.3f} | {r['mean_angle_error_deg']:.2f} | "
+                       f"{r['us_per_query']:.1f} | {loss} |")
+        s = summary.get(test, {})
+        if "nrms_ratio" in s:
+            out += ["", f"NRMS ratio best baseline / PSOM: **{s['nrms_ratio']:.1f}×** "
+                        f"({s['best_baseline_nrms']['method']}; paper 11.6×); mean Cartesian error ratio: "
+                        f"**{s['error_ratio']:.2f}×** ({s['best_baseline_error']['method']})."]
+        out.append("")
+    ns = sorted({r["n"] for r in rows})
+    out += ["**Mean Cartesian error (mm) / NRMS of θ against knots per axis, random set**", "",
+            "| method | " + " | ".join(f"n={n}" for n in ns) + " |", "|---|" + "---|" * len(ns)]
+    series = [("psom", "equidistant", None), ("psom", "chebyshev", None)]
+    series += [("local-psom", nodes, k) for nodes in ("equidistant", "chebyshev") for k in E.LOCAL_WINDOWS]
+    series += [(m, "equidistant", None) for m in ("rbf", "mlp-3-50-3", "mlp-3-100-3", "mlp-3-30-30-3")]
+    for method, nodes, local in series:
+        cells = []
+        for n in ns:
+            r = _row(rows, "random", method, n, nodes, local)
+            cells.append("—" if r is None else f"{r['mean_error_mm']:.3g} / {r['nrms']:.3g}")
+        label = method + (f" {local}³" if local else "") + (f" ({nodes[:4]})" if method.endswith("psom") else "")
+        out.append(f"| {label} | " + " | ".join(cells) + " |")
+    out += ["", "**Table 8.1 beside ours (NRMS of θ, grid set; thesis in brackets)**", "",
+            "| network | 3×3×3 | 4×4×4 | 5×5×5 |", "|---|---|---|---|"]
+    for method in ("psom", "mlp-3-50-3", "mlp-3-100-3"):
+        cells = []
+        for n in (3, 4, 5):
+            r = _row(rows, "grid", method, n)
+            cells.append(("—" if r is None else f"{r['nrms']:.3f}") + f" ({E.PAPER['nrms'][method][n]})")
+        out.append(f"| {method} | " + " | ".join(cells) + " |")
+    out += ["", "**Time per query (µs, batch of 500 random targets) against n**", "",
+            "| method | " + " | ".join(f"n={n}" for n in ns) + " |", "|---|" + "---|" * len(ns)]
+    for method, nodes, local in [("psom", "equidistant", None)] + [("local-psom", "equidistant", k) for k in E.LOCAL_WINDOWS]:
+        cells = []
+        for n in ns:
+            r = _row(rows, "random", method, n, nodes, local)
+            cells.append("—" if r is None else f"{r['us_per_query']:.0f}")
+        out.append(f"| {method}{f' {local}³' if local else ''} | " + " | ".join(cells) + " |")
+    ch = summary.get("grid", {}).get("chebyshev_5_relative_error_percent")
+    if ch is not None:
+        out += ["", f"Chebyshev 5×5×5 PSOM on the grid set: relative error **{ch:.3f} %**."]
+    return "\n".join(out) + "\n"
+
+
+def refresh_markdown(path, text):
+    """Replace the generated part of ``path`` between the markers (if the file has them)."""
+    if not os.path.exists(path):
+        return False
+    doc = open(path, encoding="utf-8").read()
+    if START not in doc or END not in doc:
+        return False
+    head, rest = doc.split(START, 1)
+    _, tail = rest.split(END, 1)
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(head + START + "\n" + text + END + tail)
+    return True
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="docs", help="output folder (default docs)")
+    ap.add_argument("--from-json", default=None, help="reuse a saved `psom finger --compare --json` table")
+    ap.add_argument("--max-n", type=int, default=10)
+    ap.add_argument("--mlp-iter", type=int, default=5000)
+    args = ap.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+    t0 = time.perf_counter()
+
+    axes, W = F.training_set(3, "equidistant")
+    plot_training_set(W, os.path.join(args.out, "finger_fig7ab.png"))
+    row = E.evaluate_psom(3, "equidistant", None, "grid", with_multiway=False)
+    theta = row["_theta"]
+    plot_backtransform(theta, row["_pistons"], F.tip(theta), os.path.join(args.out, "finger_fig7cde.png"),
+                       grid_shape=(10, 10, 10), r_target=F.tip(E.test_joints("grid")),
+                       title=f"10×10×10 grid set back-transformed by the 3×3×3 PSOM: mean error {row['mean_error_mm']:.2f} mm")
+    print(f"Fig. 7a-e written ({time.perf_counter() - t0:.1f} s)")
+
+    if args.from_json:
+        with open(args.from_json, encoding="utf-8") as f:
+            data = json.load(f)
+        rows = data["rows"]
+    else:
+        rows = E.compare(args.max_n, progress=lambda msg: print(msg, flush=True), mlp_iter=args.mlp_iter)
+        data = {"rows": rows, "summary": summarise(rows), "seconds": time.perf_counter() - t0}
+        with open(os.path.join(args.out, "finger_compare.json"), "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=0)
+    summary = summarise(rows)
+    plot_error_vs_knots(rows, os.path.join(args.out, "finger_fig83.png"), "random", paper=E.PAPER)
+    plot_error_vs_knots(rows, os.path.join(args.out, "finger_fig83_grid.png"), "grid", paper=E.PAPER)
+    text = tables(rows, summary)
+    md = os.path.join(args.out, "finger.md")
+    if refresh_markdown(md, text):
+        print(f"tables refreshed in {md}")
+    else:
+        print(text)
+    print(f"done in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
