@@ -44,6 +44,7 @@ DEBIAN_PACKAGES = ("libegl1", "libgl1", "libegl-mesa0", "libgl1-mesa-dri")
 _MESA_VENDOR = "/usr/share/glvnd/egl_vendor.d/50_mesa.json"
 _NEAR, _FAR = 0.02, 20.0
 _CONTEXT = None
+_CONTEXT_PID = None
 
 
 class RenderError(RuntimeError):
@@ -53,12 +54,21 @@ class RenderError(RuntimeError):
 def gl_context():
     """The process-wide moderngl standalone EGL context (created once).
 
+    An OpenGL context does not survive ``fork``: a child forked after the
+    parent created its context gets a :class:`RenderError` (use the
+    ``spawn`` or ``forkserver`` start method, or render only in the workers).
+
     Raises
     ------
     RenderError
         EGL or OpenGL cannot be opened; names the Debian packages to install.
     """
-    global _CONTEXT
+    global _CONTEXT, _CONTEXT_PID
+    if _CONTEXT is not None and _CONTEXT_PID != os.getpid():
+        raise RenderError(
+            f"the GL context belongs to process {_CONTEXT_PID}, this is a forked child ({os.getpid()}): "
+            "use the multiprocessing start method 'spawn' or 'forkserver', or render only in the workers"
+        )
     if _CONTEXT is None:
         if os.path.exists(_MESA_VENDOR):
             os.environ.setdefault("__EGL_VENDOR_LIBRARY_FILENAMES", _MESA_VENDOR)
@@ -66,6 +76,7 @@ def gl_context():
             import moderngl
 
             _CONTEXT = moderngl.create_standalone_context(backend="egl", require=330)
+            _CONTEXT_PID = os.getpid()
         except Exception as e:  # missing libEGL / libGL / Mesa driver, no EGL device
             pkgs = " ".join(DEBIAN_PACKAGES)
             raise RenderError(

@@ -3,6 +3,11 @@
 Writes ``left.mp4``, ``right.mp4`` (mp4v), ``rig.yaml`` (the rig used) and
 ``labels.json`` (:func:`grefit.synth.render_stereo` labels, one per frame),
 each atomically; existing files are kept unless ``--force``.
+
+The videos are mp4v at OpenCV's fixed bit rate (about 0.5 bit per pixel,
+not adjustable through ``cv2.VideoWriter``): on the plain background the
+decoded frames are within about 41 dB PSNR of the renders. The labels come
+from the geometry, not from the decoded images.
 """
 
 from __future__ import annotations
