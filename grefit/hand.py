@@ -288,21 +288,27 @@ class HandModel:
         a = np.asarray(angles_deg, dtype=float)
         return np.all(np.abs(self.couple(a) - a) <= tol_deg, axis=-1)
 
-    def angles_from_dict(self, mapping, strict=True):
+    def angles_from_dict(self, mapping):
         """Joint-name -> degrees mapping to a (20,) vector (missing joints are 0).
 
-        Unknown keys raise ``KeyError`` naming them when ``strict``; keys that
-        are not strings or are listed in ``("name", "label", "frame")`` are ignored.
+        Keys that start with a finger name and ``_`` (``index_…``) must be
+        joint names: unknown ones raise ``KeyError`` naming them all. Other
+        keys (``name``, ``comment``, …) are ignored. Values must be finite
+        numbers (``ValueError`` naming the joint otherwise).
         """
+        unknown = sorted(
+            k for k in mapping
+            if isinstance(k, str) and k.startswith(tuple(f + "_" for f in FINGERS)) and k not in JOINT_NAMES
+        )
+        if unknown:
+            raise KeyError(f"unknown joint name(s): {', '.join(unknown)}")
         out = np.zeros(N_JOINTS)
-        unknown = []
-        for k, v in mapping.items():
-            if k in JOINT_NAMES:
-                out[JOINT_NAMES.index(k)] = float(v)
-            elif k not in ("name", "label", "frame"):
-                unknown.append(k)
-        if unknown and strict:
-            raise KeyError(f"unknown joint name(s): {', '.join(map(str, unknown))}")
+        for j, name in enumerate(JOINT_NAMES):
+            if name in mapping:
+                v = mapping[name]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                    raise ValueError(f"{name} must be a finite number of degrees, got {v!r}")
+                out[j] = float(v)
         return out
 
     # -- forward kinematics ------------------------------------------------

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .hand import FINGERS, N_SEGMENTS, SEGMENT_NAMES, HandModel
+from .hand import FINGERS, SEGMENT_NAMES, HandModel
 
 __all__ = ["segment_meshes", "posed_scene", "export_mesh", "SKIN_RGB", "mesh_arrays"]
 
@@ -191,5 +191,3 @@ def export_mesh(path, angles_deg=None, hand=None, transform=None):
     atomic_write(path, lambda tmp: Path(tmp).write_bytes(data if isinstance(data, bytes) else data.encode()))
     return path
 
-
-assert N_SEGMENTS == len(SEGMENT_NAMES)

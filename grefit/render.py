@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .hand import N_SEGMENTS, HandModel
+from .hand import HandModel
 from .mesh import SKIN_RGB, mesh_arrays
 
 __all__ = [

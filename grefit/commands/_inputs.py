@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
 from psom._cli import UsageError
 
-from ..hand import FINGERS, JOINT_NAMES, N_JOINTS, HandModel
+from ..hand import JOINT_NAMES, N_JOINTS, HandModel
 
 
 def load_rig(path=None):
@@ -34,31 +33,17 @@ def load_palm_pose(path=None):
         raise UsageError(f"palm pose: {e}") from None
 
 
-def _looks_like_joint(key):
-    return isinstance(key, str) and any(key.startswith(f + "_") for f in FINGERS)
-
-
 def posture_from_mapping(mapping, where, hand=None):
-    """One (20,) posture from ``{joint name: degrees}``.
-
-    Missing joints are 0. Keys that start with a finger name (``index_…``)
-    must be joint names (an unknown one is an error naming it); other keys
-    (``name``, ``comment``, …) are ignored. Values must be finite numbers
-    within the joint limits.
-    """
+    """One (20,) posture from ``{joint name: degrees}`` (:meth:`HandModel.angles_from_dict`), within the limits."""
     hand = hand or HandModel()
     if not isinstance(mapping, dict):
         raise UsageError(f"{where}: expected an object mapping joint names to degrees")
-    unknown = sorted(k for k in mapping if _looks_like_joint(k) and k not in JOINT_NAMES)
-    if unknown:
-        raise UsageError(f"{where}: unknown joint name(s): {', '.join(unknown)}")
-    a = np.zeros(N_JOINTS)
-    for j, name in enumerate(JOINT_NAMES):
-        if name in mapping:
-            v = mapping[name]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise UsageError(f"{where}: {name} must be a finite number of degrees, got {v!r}")
-            a[j] = float(v)
+    try:
+        a = hand.angles_from_dict(mapping)
+    except KeyError as e:
+        raise UsageError(f"{where}: {e.args[0]}") from None
+    except ValueError as e:
+        raise UsageError(f"{where}: {e}") from None
     check_limits(a, where, hand)
     return a
 

@@ -167,8 +167,10 @@ def test_coupling():
 def test_angles_from_dict_names_unknown_joints():
     a = H.angles_from_dict({"index_pip_flex": 30, "name": "x"})
     assert a[idx("index_pip_flex")] == 30 and a.sum() == 30
-    with pytest.raises(KeyError, match="index_pip"):
-        H.angles_from_dict({"index_pip": 30})
+    with pytest.raises(KeyError, match="index_pip, thumb_flex"):
+        H.angles_from_dict({"index_pip": 30, "thumb_flex": 1, "comment": "ignored"})
+    with pytest.raises(ValueError, match="ring_pip_flex"):
+        H.angles_from_dict({"ring_pip_flex": "ten"})
 
 
 def test_describe_is_json():
