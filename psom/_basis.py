@@ -143,10 +143,7 @@ def contract_grid(WT, per_axis):
 
 def _reduce_axis(T, b):
     """``sum_j T[:, j, :] * b[j, :]`` for T (R, n, B), b (n, B)."""
-    acc = T[:, 0] * b[0]
-    for j in range(1, b.shape[0]):
-        acc += T[:, j] * b[j]
-    return acc
+    return np.einsum("rnb,nb->rb", T, b)
 
 
 def tensor_basis(per_axis, derivative=True):

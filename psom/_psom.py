@@ -143,7 +143,7 @@ class PSOM:
 
     # -- associative completion ------------------------------------------
 
-    def complete(self, x, p, s0=None, *, max_iter=50, max_restarts=4, tol=1e-10, restart_cost=1e-8, margin=None):
+    def complete(self, x, p, s0=None, *, max_iter=50, max_restarts=4, tol=1e-10, ftol=1e-7, restart_cost=1e-4, margin=None):
         """Associative completion: the best match ``s*`` of ``x`` under ``p``.
 
         Parameters
@@ -161,10 +161,15 @@ class PSOM:
             Further trials from the distance-ranked nodes while the cost stays
             above ``restart_cost``.
         tol : float
-            Relative tolerance on the step (fraction of the box) and the cost.
+            Convergence when the step is below this fraction of the box, or
+            the residual below this fraction of the input spread.
+        ftol : float
+            Convergence when an accepted step lowers the cost by less than
+            this fraction (a minimum whose residual is not zero).
         restart_cost : float
             Restart threshold as a fraction of the spread of the input
-            components (``sum_k p_k var_k`` over the nodes).
+            components (``sum_k p_k var_k`` over the nodes); the default
+            1e-4 restarts while the residual exceeds about 1 % of that spread.
         margin : float, optional
             Overrides the network's search-box margin for this call.
 
@@ -196,15 +201,19 @@ class PSOM:
             table, Pc = schedule[:, cols], None
         xc = x2[:, cols]
         out = self._complete_columns(cols, xc, None if table is not None else Pc, table, s0, lo, hi,
-                                     max_iter, max_restarts, tol, restart_cost)
+                                     max_iter, max_restarts, (tol, ftol), restart_cost)
         best_s = out[0]
         eps = 1e-9 * span
         outside = np.any((best_s < self._a_lo - eps) | (best_s > self._a_hi + eps), axis=1)
         res = CompletionResult(self._manifold_for(best_s), best_s, out[1], out[2], outside, out[3], out[4])
         return res._squeeze() if single else res
 
-    #: queries per block of the search: keeps a block's temporaries in cache
+    #: queries per block of the numpy search: keeps a block's temporaries in cache
     chunk = 2048
+
+    #: "numba": the compiled, parallel search (:mod:`psom._kernel`); "numpy":
+    #: the vectorised reference implementation.  Both give the same results.
+    engine = "numba"
 
     def _complete_columns(self, cols, x, P, table, s0, lo, hi, max_iter, max_restarts, tol, restart_cost):
         """Discrete start, LM search and restarts on the input columns ``cols``.
@@ -216,17 +225,19 @@ class PSOM:
         B = x.shape[0]
         dc = cols.size
         if table is None:
-            steps_fixed = 0
             p_first = p_final = P
         else:
-            steps_fixed = table.shape[0] - 1
             p_first = np.broadcast_to(table[0], (B, dc))
             p_final = np.broadcast_to(table[-1], (B, dc))
+        tol, ftol = tol
         scale = p_final @ self._var[cols] + 1e-300
         threshold = restart_cost * scale
         atol = (tol ** 2) * scale
 
         n_trials_max = max_restarts + 1
+        if self.engine == "numba":
+            return self._complete_compiled(cols, x, P, table, s0, lo, hi, max_iter, n_trials_max, tol, ftol,
+                                           threshold, atol)
         n_nodes = max(n_trials_max - (1 if s0 is not None else 0), 1)
         ranked = np.concatenate([self._rank_nodes(x[c:c + self.chunk], p_first[c:c + self.chunk], n_nodes, cols)
                                  for c in range(0, B, self.chunk)])
@@ -249,12 +260,9 @@ class PSOM:
                 start = self._node_start(ranked[todo, k])
             for c in range(0, todo.size, self.chunk):
                 idx = todo[c:c + self.chunk]
-                if table is None:
-                    weights = lambda t, _P=P[idx]: _P  # noqa: E731
-                else:
-                    weights = lambda t, _n=idx.size: np.broadcast_to(table[min(t, steps_fixed)], (_n, dc))  # noqa: E731
-                s, cost, conv, nit = self._search(cols, x[idx], weights, start[c:c + self.chunk], lo, hi,
-                                                  max_iter, tol, steps_fixed, atol[idx])
+                s, cost, conv, nit = self._search(cols, x[idx].T, None if table is not None else P[idx].T, table,
+                                                  start[c:c + self.chunk].T, lo, hi, max_iter, tol, ftol, atol[idx])
+                s = s.T
                 n_iter[idx] += nit
                 n_trials[idx] += 1
                 better = cost < best_cost[idx]
@@ -262,6 +270,28 @@ class PSOM:
                 best_s[bi], best_cost[bi], best_conv[bi] = s[better], cost[better], conv[better]
             todo = todo[best_cost[todo] > threshold[todo]]
         return best_s, best_cost, best_conv, n_iter, n_trials
+
+    def _complete_compiled(self, cols, x, P, table, s0, lo, hi, max_iter, n_trials, tol, ftol, threshold, atol):
+        """The same search, compiled and parallel over queries (:mod:`psom._kernel`)."""
+        from ._kernel import complete_grid
+
+        B = x.shape[0]
+        nmax = max(self.shape)
+        nodes = np.zeros((self.m, nmax))
+        bw = np.zeros((self.m, nmax))
+        for i, a in enumerate(self.axes):
+            nodes[i, :a.size] = a
+            bw[i, :a.size] = self._bw[i]
+        WT, Wn = self._columns(cols)
+        use_table = table is not None
+        out = (np.zeros((B, self.m)), np.zeros(B), np.zeros(B, bool), np.zeros(B, np.int64), np.zeros(B, np.int64))
+        complete_grid(nodes, np.array(self.shape, np.int64), bw, WT, np.ascontiguousarray(Wn),
+                      np.ascontiguousarray(x), np.ascontiguousarray(P) if P is not None else np.zeros((B, x.shape[1])),
+                      np.ascontiguousarray(table) if use_table else np.zeros((1, x.shape[1])), use_table,
+                      np.ascontiguousarray(s0) if s0 is not None else np.zeros((1, self.m)), s0 is not None,
+                      lo, hi, int(max_iter), int(n_trials), float(tol), float(ftol),
+                      np.ascontiguousarray(threshold), np.ascontiguousarray(atol), *out)
+        return out
 
     def _columns(self, cols):
         """The weights restricted to components ``cols``, in contract_grid layout (cached)."""
@@ -274,15 +304,16 @@ class PSOM:
             cache[key] = (np.moveaxis(W, -1, 0).reshape(-1, self.shape[-1]).copy(), W.reshape(-1, cols.size))
         return cache[key]
 
-    def _search(self, cols, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol):
+    def _search(self, cols, x, P, table, start, lo, hi, max_iter, tol, ftol, atol):
+        """LM from ``start`` (m, b) for queries ``x`` (dc, b); see :func:`levenberg_marquardt`."""
         WT = self._columns(cols)[0]
 
         def evaluate(s, idx):
-            per_axis = [lagrange_columns(self.axes[i], s[:, i], self._bw[i]) for i in range(self.m)]
+            per_axis = [lagrange_columns(self.axes[i], s[i], self._bw[i]) for i in range(self.m)]
             w, dw = contract_grid(WT, per_axis)
-            return w.T, np.stack(dw).transpose(2, 0, 1)
+            return w, np.stack(dw)
 
-        return levenberg_marquardt(evaluate, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol)
+        return levenberg_marquardt(evaluate, x, P, table, start, lo, hi, max_iter, tol, atol, ftol)
 
     def _manifold_for(self, s):
         per_axis = [lagrange_columns(self.axes[i], s[:, i], self._bw[i], False) for i in range(self.m)]
@@ -437,6 +468,8 @@ class LocalPSOM(PSOM):
         How often the window may move per trial.
     """
 
+    engine = "numpy"  # per-query windows: the vectorised search
+
     def __init__(self, axes, weights, window=3, margin=0.1, max_shifts=4):
         self.window = window
         self.max_shifts = max_shifts
@@ -481,24 +514,24 @@ class LocalPSOM(PSOM):
         Wl = W[(start @ self._strides)[:, None] + self._win_offsets[None, :]]  # (b, k^m, d)
         return tensor_basis(per_axis, derivative), Wl
 
-    def _search(self, cols, x, weights, start, lo, hi, max_iter, tol, steps_fixed, atol):
-        B = x.shape[0]
-        s = start.copy()
-        win = self._window_start(s)
+    def _search(self, cols, x, P, table, start, lo, hi, max_iter, tol, ftol, atol):
+        B = x.shape[1]
+        s = start.copy()  # (m, B)
+        win = self._window_start(s.T)
         cost = np.zeros(B)
         conv = np.zeros(B, bool)
         n_iter = np.zeros(B, int)
         todo = np.arange(B)
         for _ in range(self.max_shifts + 1):
             def evaluate(sv, idx, _todo=todo):
-                (H, dH), Wl = self._local(sv, win[_todo[idx]], cols=cols)
-                return np.matmul(H[:, None, :], Wl)[:, 0], np.matmul(dH, Wl)
+                (H, dH), Wl = self._local(sv.T, win[_todo[idx]], cols=cols)
+                return np.matmul(H[:, None, :], Wl)[:, 0].T, np.matmul(dH, Wl).transpose(1, 2, 0)
 
-            sub_w = lambda t, _todo=todo: weights(t)[_todo]  # noqa: E731
-            st, c, cv, nit = levenberg_marquardt(evaluate, x[todo], sub_w, s[todo], lo, hi, max_iter, tol, steps_fixed, atol[todo])
-            s[todo], cost[todo], conv[todo] = st, c, cv
+            st, c, cv, nit = levenberg_marquardt(evaluate, x[:, todo], None if P is None else P[:, todo], table,
+                                                 s[:, todo], lo, hi, max_iter, tol, atol[todo], ftol)
+            s[:, todo], cost[todo], conv[todo] = st, c, cv
             n_iter[todo] += nit
-            new = self._window_start(st)
+            new = self._window_start(st.T)
             moved = np.any(new != win[todo], axis=1)
             win[todo] = new
             todo = todo[moved]

@@ -114,38 +114,45 @@ class Schedule:
         return f"Schedule(table shape {np.shape(self.table)})"
 
 
-def solve_spd(A, b):
-    """Solve the batch of small symmetric positive definite systems ``A x = b``.
+def solve_spd(A, b, damping=None):
+    """Solve a batch of small symmetric positive definite systems ``A x = b``.
 
     A Cholesky factorisation unrolled over the (small) matrix size and
-    vectorised over the batch: far cheaper than a LAPACK call per query.
+    vectorised over the batch (the batch is the last axis): far cheaper than a
+    LAPACK call per query.
 
     Parameters
     ----------
-    A : (B, m, m) float
-    b : (B, m) float
+    A : (m, m, B) float, or a nested list with ``A[i][j]`` (B,) for j <= i
+        Only the lower triangle is read.
+    b : (m, B) float
+    damping : (B,) float, optional
+        Added to the diagonal (Levenberg-Marquardt's ``lambda``).
 
     Returns
     -------
-    x : (B, m) float
+    x : (m, B) float
     """
-    m = A.shape[-1]
+    m = len(b)
     if m > 8:
-        return np.linalg.solve(A, b[..., None])[..., 0]
+        M = np.array([[A[max(i, j)][min(i, j)] for j in range(m)] for i in range(m)]).transpose(2, 0, 1)
+        if damping is not None:
+            M = M + damping[:, None, None] * np.eye(m)
+        return np.linalg.solve(M, np.asarray(b).T[..., None])[..., 0].T
     L = [[None] * m for _ in range(m)]
     for j in range(m):
-        acc = A[:, j, j].copy()
+        acc = A[j][j] + damping if damping is not None else A[j][j].copy()
         for k in range(j):
             acc -= L[j][k] ** 2
         L[j][j] = np.sqrt(np.maximum(acc, 1e-300))
         for i in range(j + 1, m):
-            acc = A[:, i, j].copy()
+            acc = A[i][j].copy()
             for k in range(j):
                 acc -= L[i][k] * L[j][k]
             L[i][j] = acc / L[j][j]
     y = [None] * m
     for i in range(m):
-        acc = b[:, i].copy()
+        acc = b[i].copy()
         for k in range(i):
             acc -= L[i][k] * y[k]
         y[i] = acc / L[i][i]
@@ -155,76 +162,96 @@ def solve_spd(A, b):
         for k in range(i + 1, m):
             acc -= L[k][i] * x[k]
         x[i] = acc / L[i][i]
-    return np.stack(x, axis=-1)
+    return np.stack(x)
 
 
-def levenberg_marquardt(evaluate, x, weights, s, lo, hi, max_iter, tol, steps_fixed_after, atol=0.0):
+def levenberg_marquardt(evaluate, x, p, table, s, lo, hi, max_iter, tol, atol, ftol=1e-7):
     """Minimise ``sum_k p_k(t) (w_k(s) - x_k)^2`` for a batch of queries.
+
+    Everything runs in the transposed layout (the batch last), on a working
+    set that shrinks as queries converge.
 
     Parameters
     ----------
-    evaluate : callable ``(s (b, m), idx (b,)) -> (w (b, d), Jt (b, m, d))``
-        The manifold and its transposed Jacobian for the queries ``idx``.
-    x : (B, d) float, NaN-free
-    weights : callable ``t -> (B, d)`` float
-    s : (B, m) float, start positions (inside the box)
+    evaluate : callable ``(s (m, b), idx (b,)) -> (w (d, b), J (m, d, b))``
+        The manifold and its Jacobian (``J[i] = dw/ds_i``) for the queries
+        ``idx`` (positions in this call's batch).
+    x : (d, B) float, NaN-free
+    p : (d, B) float or None
+        Fixed weights; or None with ``table``.
+    table : (T, d) float or None
+        Weights per iteration, ``p(t) = table[min(t, T - 1)]``.
+    s : (m, B) float, start positions (inside the box)
     lo, hi : (m,) float, the search box
     max_iter : int
-    tol : float, relative tolerance on steps (fraction of the box) and cost
-    steps_fixed_after : int, the weights no longer change from this iteration
-    atol : float, a cost at or below this counts as an exact match
+    tol : float, a step below this fraction of the box ends the iteration
+    atol : (B,) float, a cost at or below this counts as an exact match
+    ftol : float, an accepted step that lowers the cost by less than this
+        fraction ends the iteration (a minimum with a non-zero residual, where
+        s may creep along a flat valley for many steps)
 
     Returns
     -------
-    s, cost, converged, n_iter : (B, m), (B,), (B,) bool, (B,) int
+    s, cost, converged, n_iter : (m, B), (B,), (B,) bool, (B,) int
     """
-    B, m = s.shape
-    s = s.copy()
-    atol = np.broadcast_to(np.asarray(atol, dtype=float), (B,))
-    span = hi - lo
-    all_idx = np.arange(B)
-    w, Jt = evaluate(s, all_idx)
-    r = w - x
-    p = weights(0)
-    cost = np.einsum("bd,bd->b", p * r, r)
-    diag = np.einsum("bmd,bd,bmd->b", Jt, p, Jt) / m
-    lam = 1e-3 * diag + 1e-12
-    converged = np.zeros(B, bool)
-    n_iter = np.zeros(B, int)
-    active = all_idx
-    eye = np.eye(m)
+    m, B = s.shape
+    lo_c, hi_c, span = lo[:, None], hi[:, None], (hi - lo)[:, None]
+    steps_fixed = 0 if table is None else table.shape[0] - 1
+
+    def weights(t, P):
+        return P if table is None else table[min(t, steps_fixed)][:, None]
+
+    out_s, out_cost = s.copy(), np.empty(B)
+    out_conv, out_iter = np.zeros(B, bool), np.zeros(B, int)
+    idx = np.arange(B)
+    S, X, P, At = s.copy(), x, p, np.asarray(atol, dtype=float)
+    w, J = evaluate(S, idx)
+    R = w - X
+    pt = weights(0, P)
+    C = (pt * R * R).sum(0)
+    lam = 1e-3 * (pt * (J * J).sum(0)).sum(0) / m + 1e-12
     for t in range(max_iter):
-        if active.size == 0:
+        if idx.size == 0:
             break
-        pa = weights(t)[active]
-        ra = r[active]
-        Ja = Jt[active]
-        if t > 0 and t <= steps_fixed_after:
-            cost[active] = np.einsum("bd,bd->b", pa * ra, ra)
-        ca = cost[active]
-        PJ = Ja * pa[:, None, :]
-        A = np.einsum("bid,bjd->bij", PJ, Ja)
-        g = np.einsum("bid,bd->bi", PJ, ra)
-        la = lam[active]
-        delta = -solve_spd(A + la[:, None, None] * eye, g)
-        s_try = np.clip(s[active] + delta, lo, hi)
-        w_try, J_try = evaluate(s_try, active)
-        r_try = w_try - x[active]
-        c_try = np.einsum("bd,bd->b", pa * r_try, r_try)
-        n_iter[active] += 1
-        accept = c_try < ca
-        step = np.max(np.abs(s_try - s[active]) / span, axis=1)
-        acc_idx = active[accept]
-        s[acc_idx] = s_try[accept]
-        r[acc_idx] = r_try[accept]
-        Jt[acc_idx] = J_try[accept]
-        cost[acc_idx] = c_try[accept]
-        lam[active] = np.where(accept, la * 0.1, la * 10.0)
-        if t >= steps_fixed_after:
-            small = (ca - c_try <= tol * ca) | (step <= tol) | (c_try <= atol[active])
-            # a rejected step with huge damping: no descent direction is left
-            stuck = ~accept & (la > 1e8 * (np.einsum("bii->b", A) / m + 1e-300))
-            done = (accept & small) | stuck | (~accept & (step <= tol))
-            converged[active[done]] = True
-            active = active[~done]
-    return s, cost, converged, n_iter
+        pt = weights(t, P)
+        if 0 < t <= steps_fixed:
+            C = (pt * R * R).sum(0)
+        PJ = J * pt
+        A = [[(PJ[i] * J[j]).sum(0) for j in range(i + 1)] for i in range(m)]
+        g = (PJ * R).sum(1)
+        # Active set: a coordinate on the box whose descent direction points
+        # out of it is frozen, so the others take the step that is right for
+        # the constrained problem (plain clipping would zig-zag).
+        frozen = ((S <= lo_c) & (g > 0)) | ((S >= hi_c) & (g < 0))
+        if frozen.any():
+            g = np.where(frozen, 0.0, g)
+            A = [[np.where(frozen[i] | frozen[j], float(i == j), A[i][j]) for j in range(i + 1)] for i in range(m)]
+        S_try = np.clip(S - solve_spd(A, g, lam), lo_c, hi_c)
+        w_t, J_t = evaluate(S_try, idx)
+        R_t = w_t - X
+        C_t = (pt * R_t * R_t).sum(0)
+        out_iter[idx] += 1
+        acc = C_t < C
+        step = (np.abs(S_try - S) / span).max(0)
+        S = np.where(acc, S_try, S)
+        R = np.where(acc, R_t, R)
+        J = np.where(acc, J_t, J)
+        C_old, C = C, np.where(acc, C_t, C)
+        lam_old, lam = lam, np.where(acc, lam * 0.1, lam * 10.0)
+        if t < steps_fixed:
+            continue
+        small = (C_old - C_t <= ftol * C_old) | (step <= tol) | (C_t <= At)
+        # a rejected step with huge damping: no descent direction is left
+        trace = sum(A[i][i] for i in range(m)) / m
+        stuck = ~acc & (lam_old > 1e8 * (trace + 1e-300))
+        done = (acc & small) | stuck | (~acc & (step <= tol))
+        if done.any():
+            fin = idx[done]
+            out_s[:, fin], out_cost[fin], out_conv[fin] = S[:, done], C[done], True
+            keep = ~done
+            idx, S, R, J, C, lam, X, At = idx[keep], S[:, keep], R[:, keep], J[:, :, keep], C[keep], lam[keep], X[:, keep], At[keep]
+            if P is not None:
+                P = P[:, keep]
+    if idx.size:
+        out_s[:, idx], out_cost[idx] = S, C
+    return out_s, out_cost, out_conv, out_iter

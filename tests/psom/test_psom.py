@@ -130,3 +130,32 @@ def test_save_load_round_trip(tmp_path, net):
     assert isinstance(back, psom.LocalPSOM) and back.window == 2
     with pytest.raises(ValueError, match="path"):
         psom.load(tmp_path / "missing.npz")
+
+
+@pytest.mark.parametrize("case", ["inverse", "schedule", "warm", "outside"])
+def test_compiled_and_numpy_engines_agree(curved, case):
+    """The numba kernel is the numpy reference algorithm, query for query."""
+    a = psom.PSOM.from_function(AXES, curved)
+    b = psom.PSOM.from_function(AXES, curved)
+    b.engine = "numpy"
+    rng = np.random.default_rng(7)
+    s_true = rng.uniform(-0.2, 1.2, (300, 3))  # partly beyond the search box
+    x = a.manifold(s_true)
+    p = np.array([0, 0, 0, 1, 1, 1, 1.0])
+    kwargs = {}
+    if case == "schedule":
+        p = psom.Schedule.decay([0, 0, 0, 1, 1, 0, 0], [0.01, 0, 0, 0, 0, 0, 0], steps=6)
+    elif case == "warm":
+        kwargs["s0"] = s_true + rng.normal(0, 0.1, s_true.shape)
+    elif case == "outside":
+        x = x + rng.normal(0, 0.3, x.shape)  # off the manifold: restarts are spent
+    ra, rb = a.complete(x, p, **kwargs), b.complete(x, p, **kwargs)
+    # where no exact match exists, several trials may tie at one cost in
+    # different places (rounding picks one): compare s where the match is exact
+    exact = rb.cost < 1e-12
+    assert exact.mean() > 0.5 or case == "outside"
+    np.testing.assert_allclose(ra.s[exact], rb.s[exact], atol=1e-9)
+    np.testing.assert_allclose(ra.cost, rb.cost, rtol=1e-6, atol=1e-20)
+    np.testing.assert_array_equal(ra.converged, rb.converged)
+    np.testing.assert_array_equal(ra.outside, rb.outside)
+    np.testing.assert_array_equal(ra.n_trials, rb.n_trials)
