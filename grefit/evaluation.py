@@ -159,7 +159,7 @@ def psom_stage_errors(posture, labels_or_tips_hand, hand):
 
 
 def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=32, style=None, progress=False,
-                      hand=None):
+                      hand=None, pipeline_options=None):
     """Render ``angles`` (N, 20), run the pipeline from the pixels, and summarise.
 
     Parameters
@@ -169,6 +169,8 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
         only) instead of a detector: the stereo + PSOM stages alone.
     mono : bool
         Mono mode (the postures should then follow the tendon coupling).
+    pipeline_options : dict, optional
+        Keyword arguments of :class:`grefit.pipeline.Pipeline`.
 
     Returns
     -------
@@ -186,8 +188,7 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
             det = load_detector(detector)
     else:
         det = detector
-    posture = HandPosture(hand, rig=rig if mono else None, palm_pose=palm_pose if mono else None)
-    pipe = Pipeline(rig, palm_pose, det, hand=hand, mono=mono, posture=posture)
+    pipe = Pipeline(rig, palm_pose, det, hand=hand, mono=mono, **(pipeline_options or {}))
     all_res, all_labels = [], []
     seconds = 0.0
     chunks = range(0, len(angles), batch)

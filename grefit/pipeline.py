@@ -21,16 +21,21 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from .posture import HandPosture, PostureTracker
 from .stereo import TipStereo, depth_range_for, to_camera, to_hand
 
-__all__ = ["Pipeline", "FrameResults", "load_detector", "DETECTORS", "palm_centre_hand"]
+__all__ = ["Pipeline", "FrameResults", "load_detector", "load_stereo_calibration", "DETECTORS", "palm_centre_hand",
+           "STEREO_CALIBRATION_PATH"]
 
 #: detector names accepted by :func:`load_detector`
 DETECTORS = ("cnn", "llm")
+
+#: the calibrated stereo measurement model (tools/calibrate_tip_depth.py)
+STEREO_CALIBRATION_PATH = Path(__file__).resolve().parent.parent / "data" / "stereo_calibration.json"
 
 #: least detector confidence for a tip to count as found
 MIN_DETECTION_CONFIDENCE = 0.5
@@ -55,6 +60,21 @@ def load_detector(name="cnn", path=None):
 
         return LLMDetector.load(path)
     raise ValueError(f"unknown detector {name!r}; choose one of {', '.join(DETECTORS)}")
+
+
+def load_stereo_calibration(path=None):
+    """The stereo measurement model: ``{"tip_depth_mix": k, "stereo_options": {...}, ...}``.
+
+    Written by ``tools/calibrate_tip_depth.py`` to ``data/stereo_calibration.json``.
+    """
+    import json
+
+    path = STEREO_CALIBRATION_PATH if path is None else path
+    with open(path) as fh:
+        doc = json.load(fh)
+    if not isinstance(doc, dict) or not isinstance(doc.get("tip_depth_mix"), (int, float)):
+        raise ValueError(f"{path}: expected a JSON object with a numeric 'tip_depth_mix'")
+    return doc
 
 
 def palm_centre_hand(hand):
@@ -129,10 +149,15 @@ class Pipeline:
     stereo_options : dict, optional
         Keyword arguments of :class:`TipStereo`.
     posture : HandPosture, optional
-        Reuse prebuilt PSOMs (they are built in milliseconds anyway).
+        Reuse prebuilt PSOMs (they are built in milliseconds anyway); it must
+        have been built with this rig and palm pose.
+    tip_depth_mix : float, optional
+        The stereo measurement model's ``k`` (:mod:`grefit.posture`); default
+        from ``data/stereo_calibration.json``.
     """
 
-    def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None):
+    def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None,
+                 tip_depth_mix=None):
         from .hand import HandModel
 
         self.rig = rig
@@ -140,13 +165,17 @@ class Pipeline:
         self.detector = detector
         self.hand = hand or HandModel()
         self.mono = bool(mono)
+        calib = load_stereo_calibration()
         if posture is None:
-            posture = HandPosture(self.hand, rig=rig if mono else None, palm_pose=palm_pose if mono else None)
-        elif mono and not posture.mono:
-            raise ValueError("mono mode needs a HandPosture built with rig and palm_pose")
+            k = calib["tip_depth_mix"] if tip_depth_mix is None else float(tip_depth_mix)
+            posture = HandPosture(self.hand, rig=rig, palm_pose=palm_pose, tip_depth_mix=k)
+        elif not posture.placed:
+            raise ValueError("the pipeline needs a HandPosture built with its rig and palm_pose")
         self.posture = posture
-        self.tracker = PostureTracker(posture, mono=self.mono)
+        self.mode = "mono" if self.mono else "observed"
+        self.tracker = PostureTracker(posture, mode=self.mode)
         opts = {"depth_range": depth_range_for(palm_pose)}
+        opts.update(calib.get("stereo_options", {}))
         opts.update(stereo_options or {})
         self.stereo = None if self.mono else TipStereo(rig, **opts)
         centre = to_camera(palm_centre_hand(self.hand)[None, :], palm_pose)
@@ -155,7 +184,7 @@ class Pipeline:
 
     def reset(self):
         """Forget the frame-to-frame state (warm starts, held angles)."""
-        self.tracker = PostureTracker(self.posture, mono=self.mono)
+        self.tracker = PostureTracker(self.posture, mode=self.mode)
 
     def process(self, frames, lefts, rights=None, detections=None, warm=True):
         """Process a batch of consecutive frames.
@@ -205,9 +234,10 @@ class Pipeline:
         if warm:
             res = self.tracker.update(meas, found)
         else:
-            solve = self.posture.solve_mono if self.mono else self.posture.solve
+            solve = self.posture.solve_mono if self.mono else self.posture.solve_observed
             res = solve(meas, found=found)
         t3 = time.perf_counter()
+        found = res.found  # less the measurements the PSOMs rejected as false matches
         tips_cam = to_camera(res.tips_hand, self.palm_pose)
         if self.mono:
             measured = np.where(found[..., None], tips_cam, np.nan)

@@ -11,14 +11,28 @@ embed, per grid node,
 =====  ==========================================================
 0-2    the fingertip in the hand frame, millimetres
 3-6    the digit's four joint angles, degrees (coupling applied)
-7-8    (mono only) the fingertip's left-image pixel at the reference palm pose
-9      (mono only) the tendon-coupling defect, percent (see :func:`mono_couple`)
+7-9    (with a rig and palm pose) the point local stereo observes for the
+       fingertip, hand frame, millimetres (see below)
+10-11  (with a rig and palm pose) the fingertip's left-image pixel
+12     (with a rig and palm pose) the tendon-coupling defect, percent
+       (see :func:`mono_couple`)
 =====  ==========================================================
 
 A 3-D fingertip is the input (weights on 0-2), the angles are read off the
-best match.  In mono mode the pixel (7-8) and a zero coupling defect (9) are
-the inputs: a pixel is a ray, and the tendon coupling takes away the one
+best match.  In mono mode the pixel (10-11) and a zero coupling defect (12)
+are the inputs: a pixel is a ray, and the tendon coupling takes away the one
 degree of freedom the ray leaves open (the paper's single-camera variant).
+
+The stereo-observed point (7-9).  The fingertip is the pole of the distal
+segment's spherical cap (radius ``r`` from the hand model).  A template
+matched around it sees the cap's shaded surface (at the tip's depth) and the
+cap's outline, an occluding contour whose disparity is that of the cap's
+centre; the measured disparity lies between the two,
+``d_obs = d_tip + k (d_centre - d_tip)`` with ``k`` calibrated on renders
+(``tools/calibrate_tip_depth.py``, ``data/stereo_calibration.json``).  The
+point on the tip's line of sight at ``d_obs`` is what stereo measures: the
+PSOM embeds it, so that :meth:`HandPosture.solve_observed` maps stereo
+measurements to angles without that bias (``k = 0``: plain fingertips).
 
 Node placement: Chebyshev zeros per axis by default (REFERENCE.md: they damp
 the Runge oscillation of the Lagrange basis at the border and cost nothing);
@@ -29,6 +43,7 @@ covers the joint limits, and the angles are clipped to the limits afterwards
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +51,7 @@ import numpy as np
 import psom
 
 __all__ = ["HandPosture", "PostureResult", "PostureTracker", "mono_couple", "finger_joint_index",
-           "DEFAULT_NODES", "MONO_COUPLING", "SEARCH"]
+           "DEFAULT_NODES", "MONO_COUPLING", "SEARCH", "SEARCH_MONO", "REJECT_RESIDUAL"]
 
 #: nodes per free joint: abduction x first flexion x second flexion (the paper's 4x4x5)
 DEFAULT_NODES = (4, 4, 5)
@@ -51,8 +66,9 @@ MONO_COUPLING = "equal fraction of range: (q2 - lo2)/(hi2 - lo2) = (q1 - lo1)/(h
 # embedding layout
 _TIP = slice(0, 3)
 _ANG = slice(3, 7)
-_PIX = slice(7, 9)
-_CPL = 9
+_OBS = slice(7, 10)
+_PIX = slice(10, 12)
+_CPL = 12
 
 # component weights of the best-match search
 _P_TIP = 1.0          # per mm
@@ -60,16 +76,51 @@ _P_PIX = 1.0          # per pixel
 _P_CPL = 25.0         # per percent of the coupling defect (strong: 1 % ~ 5 px)
 
 #: Best-match search settings.  The Levenberg-Marquardt loop runs batched until
-#: its slowest query stops, so the iteration cap bounds the cost per batch: 20
-#: iterations and a step tolerance of 1e-6 of the box (1e-4 degrees) change
-#: no fingertip by more than 1e-3 mm against 50 and 1e-10 (measured over 1000
-#: random postures), at a quarter of the time.
-SEARCH = {"max_iter": 20, "tol": 1e-6, "max_restarts": 2, "restart_cost": 1e-6}
+#: its slowest query stops, so the iteration cap bounds the cost per batch: 10
+#: iterations, a step tolerance of 1e-5 of the box and one restart give the
+#: same mean fingertip error over 1000 random postures as 50 iterations, 1e-10
+#: and four restarts (0.096 mm; max 0.34 against 0.30 mm), about six times
+#: faster (``tools/bench_posture.py``).
+SEARCH = {"max_iter": 10, "tol": 1e-5, "max_restarts": 1, "restart_cost": 1e-6}
+
+#: Mono mode: a pixel's line of sight can cross a digit's (coupled, 2-DOF)
+#: workspace twice as the finger curls towards the camera, and the search
+#: falls into the wrong branch more often: more iterations and restarts.
+SEARCH_MONO = {"max_iter": 20, "tol": 1e-5, "max_restarts": 6, "restart_cost": 1e-6}
+
+#: Residuals beyond which a measurement counts as a false match and is not
+#: used (the digit holds its last angles), per input kind: millimetres for 3-D
+#: input, pixels for mono.  Measured on renders: stereo tips with residuals
+#: over 2 mm were wrong by 7-16 mm on average, those below by 1.7 mm.
+REJECT_RESIDUAL = {"tip": None, "observed": 2.0, "mono": 4.0}
 
 #: residual (mm) at which the posture confidence of a digit falls to exp(-1/2)
 RESIDUAL_SIGMA_MM = 3.0
 #: reprojection residual (px) at which the mono confidence falls to exp(-1/2)
 RESIDUAL_SIGMA_PX = 3.0
+
+
+@contextmanager
+def _serial_search():
+    """Run psom's compiled search on this thread alone for the duration.
+
+    psom's numba engine parallelises over queries with OpenMP threads; for the
+    pipeline's small batches (5 digits x 32 frames) the fork-join costs ~30 ms
+    per call on a loaded 2-core machine against 0.3 ms serially (measured), and
+    the pipeline keeps the other core busy with decoding and the detector.
+    ``numba.set_num_threads`` applies to the calling thread and is restored.
+    """
+    try:
+        import numba
+    except ImportError:  # the numpy engine needs nothing
+        yield
+        return
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
 
 
 def finger_joint_index(finger_index):
@@ -127,6 +178,10 @@ class PostureResult:
         The best match left the grid or was clipped to the joint limits.
     s : (B, 5, 3) float
         The best-match positions (the three free joints, degrees): the warm start of the next frame.
+    rejected : (B, 5) bool
+        A measurement was given but its residual exceeded
+        :attr:`HandPosture.reject_residual`: treated as a false match, the
+        digit held its last angles (``found`` is False).
     """
 
     angles_deg: np.ndarray
@@ -136,6 +191,7 @@ class PostureResult:
     found: np.ndarray
     outside: np.ndarray
     s: np.ndarray
+    rejected: np.ndarray
 
 
 class HandPosture:
@@ -148,27 +204,48 @@ class HandPosture:
     nodes : (3,) ints, default (4, 4, 5)
         Grid nodes over abduction x first flexion x second flexion.
     node_kind : {"chebyshev", "equidistant"}
-    margin : float
-        Search-box margin (fraction of each axis' node span).
+    margin : float, optional
+        Search-box margin (fraction of each axis' node span).  Default: just
+        enough for the box to reach the joint limits on every axis (Chebyshev
+        zeros lie inside the range); a wider box lets the best match stray
+        where the interpolation is poorest, beyond the outer nodes, and be
+        clipped back (0.1 gave single errors of 2.8 mm, this 0.34 mm at most
+        over 3 x 1000 random postures).
     search : dict, optional
         Keyword arguments of :meth:`psom.PSOM.complete` (default :data:`SEARCH`).
     rig, palm_pose : optional
         A :class:`grefit.rig.StereoRig` and :class:`grefit.rig.PalmPose`: with
-        both, the embedding also holds the left-image pixel of the fingertip
-        at this palm pose, and :meth:`solve_mono` becomes available.
+        both, the embedding also holds the stereo-observed point and the
+        left-image pixel of the fingertip at this palm pose, and
+        :meth:`solve_observed` and :meth:`solve_mono` become available.
+    tip_depth_mix : float
+        ``k`` of the stereo-observed point (0: the fingertip itself).
 
     Attributes
     ----------
     nets : list of 5 :class:`psom.PSOM`
+        The per-digit networks, over the three free joints in degrees.
+    net : :class:`psom.PSOM`
+        The same five networks side by side: their grids coincide once each
+        axis is normalised to its joint range (``u = (q - lo) / (hi - lo)``;
+        the Lagrange basis is invariant under that affine map), so their
+        reference vectors are stacked into one ``(4, 4, 5, 5 d)`` array and a
+        batch of frames x digits is recalled in one call, each query weighing
+        only its own digit's components.  That is exactly five separate PSOMs,
+        at a fifth of the per-call overhead.
     fingers : tuple of the five digit names
+    placed : bool
+        Built with a rig and palm pose (observed-point and pixel embedding).
     """
 
-    def __init__(self, hand_model, nodes=DEFAULT_NODES, node_kind="chebyshev", margin=0.1, rig=None, palm_pose=None,
-                 search=None):
+    def __init__(self, hand_model, nodes=DEFAULT_NODES, node_kind="chebyshev", margin=None, rig=None, palm_pose=None,
+                 search=None, tip_depth_mix=0.0):
         from .hand import FINGERS
 
         self.hand = hand_model
         self.search = dict(SEARCH if search is None else search)
+        self.search_mono = dict(SEARCH_MONO if search is None else search)
+        self.reject_residual = dict(REJECT_RESIDUAL)
         self.fingers = tuple(FINGERS)
         self.limits = np.asarray(hand_model.limits_deg, dtype=float)
         if len(nodes) != 3 or any(int(n) < 2 for n in nodes):
@@ -178,17 +255,33 @@ class HandPosture:
         if make is None:
             raise ValueError(f"node_kind must be 'chebyshev' or 'equidistant', got {node_kind!r}")
         self.node_kind = node_kind
-        self.mono = rig is not None and palm_pose is not None
+        self.placed = rig is not None and palm_pose is not None
         self.rig, self.palm_pose = rig, palm_pose
+        self.tip_depth_mix = float(tip_depth_mix)
+        if self.placed:
+            rect = rig.rectify()
+            self._R1 = np.asarray(rect.R1, dtype=float)
+            self._fB = float(-rect.P2[0, 3])
+            self._doff = float(rect.P1[0, 2] - rect.P2[0, 2])
+        unit_axes = [make(n, 0.0, 1.0) for n in self.nodes]
+        if margin is None:
+            margin = max(float(a[0] / (a[-1] - a[0])) for a in unit_axes)
+        self.margin = float(margin)
         self.nets = []
         for f in range(5):
             lim = _free_limits(self.limits, f)
             axes = [make(n, lo, hi) for n, (lo, hi) in zip(self.nodes, lim)]
             self.nets.append(psom.PSOM.from_function(axes, lambda s, _f=f: self._embed(_f, s), margin=margin))
+        self.net = psom.PSOM(unit_axes, np.concatenate([n.weights for n in self.nets], axis=-1), margin=margin)
+        self._lo = np.stack([_free_limits(self.limits, f)[:, 0] for f in range(5)])  # (5, 3)
+        self._span = np.stack([np.diff(_free_limits(self.limits, f), axis=1)[:, 0] for f in range(5)])
         d = self.nets[0].d
+        self.d = d
         self._p_tip = np.zeros(d)
         self._p_tip[_TIP] = _P_TIP
-        if self.mono:
+        if self.placed:
+            self._p_obs = np.zeros(d)
+            self._p_obs[_OBS] = _P_TIP
             self._p_mono = np.zeros(d)
             self._p_mono[_PIX] = _P_PIX
             self._p_mono[_CPL] = _P_CPL
@@ -209,12 +302,31 @@ class HandPosture:
         ang = self.digit_angles(f, free)
         tip_mm = 1000.0 * np.asarray(self.hand.finger_tip(self.fingers[f], ang), dtype=float)
         cols = [tip_mm, ang]
-        if self.mono:
+        if self.placed:
+            cols.append(1000.0 * self._observed(f, free, tip_mm / 1000.0))
             cols.append(self._pixels(tip_mm / 1000.0))
             lim = _free_limits(self.limits, f)
             frac = (free - lim[:, 0]) / (lim[:, 1] - lim[:, 0])
             cols.append(100.0 * (frac[:, 2:3] - frac[:, 1:2]))
         return np.concatenate(cols, axis=1)
+
+    def _observed(self, f, free, tips_hand_m):
+        """The stereo-observed point (N, 3) metres, hand frame, of digit f's fingertips."""
+        R = np.asarray(self.palm_pose.R, dtype=float)
+        t = np.asarray(self.palm_pose.t, dtype=float).reshape(3)
+        frames = np.asarray(self.hand.forward(self._full(f, free)), dtype=float)
+        axis = frames[:, 1 + 3 * f + 2, :3, 1]  # the distal segment's bone direction
+        r = float(np.asarray(self.hand.radii[self.fingers[f]])[-1])
+        tip_c = tips_hand_m @ R.T + t
+        cen_c = (tips_hand_m - r * axis) @ R.T + t
+        z_tip = (tip_c @ self._R1.T)[:, 2]
+        z_cen = (cen_c @ self._R1.T)[:, 2]
+        d_tip = self._fB / z_tip + self._doff
+        d_cen = self._fB / z_cen + self._doff
+        d_obs = d_tip + self.tip_depth_mix * (d_cen - d_tip)
+        z_obs = self._fB / (d_obs - self._doff)
+        obs_c = tip_c * (z_obs / z_tip)[:, None]  # along the line of sight through the left camera centre
+        return (obs_c - t) @ R
 
     def _pixels(self, tips_hand_m):
         R = np.asarray(self.palm_pose.R, dtype=float)
@@ -244,7 +356,20 @@ class HandPosture:
         """
         x, single = _batch(tips_hand, (5, 3), "tips_hand")
         x_mm = 1000.0 * x
-        return self._solve(x_mm, self._p_tip, _TIP, s0, found, prev_angles, single, mono=False)
+        return self._solve(x_mm, self._p_tip, _TIP, s0, found, prev_angles, single, mode="tip")
+
+    def solve_observed(self, points_hand, s0=None, found=None, prev_angles=None):
+        """Stereo-measured fingertips (hand frame, metres) -> joint angles.
+
+        As :meth:`solve`, but the input is matched against the embedded
+        stereo-observed point (7-9) instead of the fingertip; needs the rig
+        and palm pose given at construction.  The residual is the distance,
+        mm, of the measurement from the model's observed point.
+        """
+        if not self.placed:
+            raise ValueError("solve_observed needs HandPosture(..., rig=..., palm_pose=...)")
+        x, single = _batch(points_hand, (5, 3), "points_hand")
+        return self._solve(1000.0 * x, self._p_obs, _OBS, s0, found, prev_angles, single, mode="observed")
 
     def solve_mono(self, pixels_left, s0=None, found=None, prev_angles=None):
         """Left-image fingertip pixels -> joint angles, under the tendon coupling.
@@ -253,12 +378,12 @@ class HandPosture:
         :meth:`solve` with ``pixels_left`` (5, 2) or (B, 5, 2) in pixels; the
         residual is the reprojection error in pixels.
         """
-        if not self.mono:
+        if not self.placed:
             raise ValueError("mono mode needs HandPosture(..., rig=..., palm_pose=...)")
         x, single = _batch(pixels_left, (5, 2), "pixels_left")
-        return self._solve(x, self._p_mono, _PIX, s0, found, prev_angles, single, mono=True)
+        return self._solve(x, self._p_mono, _PIX, s0, found, prev_angles, single, mode="mono")
 
-    def _solve(self, meas, p, cols, s0, found, prev_angles, single, mono):
+    def _solve(self, meas, p, cols, s0, found, prev_angles, single, mode):
         B = meas.shape[0]
         ok = np.all(np.isfinite(meas), axis=2)
         if found is not None:
@@ -269,7 +394,7 @@ class HandPosture:
             prev = np.broadcast_to(self.rest_angles(), (B, 20)).copy()
         else:
             prev = np.broadcast_to(np.asarray(prev_angles, dtype=float).reshape((-1, 20)), (B, 20)).copy()
-        d = self.nets[0].d
+        d = self.d
         angles = prev.copy()
         s_out = np.full((B, 5, 3), np.nan)
         for f in range(5):
@@ -277,35 +402,61 @@ class HandPosture:
             s_out[:, f] = angles[:, jf[:3]]
         residual = np.full((B, 5), np.nan)
         outside = np.zeros((B, 5), bool)
-        for f, net in enumerate(self.nets):
-            rows = np.flatnonzero(ok[:, f])
-            if rows.size == 0:
-                continue
-            q = np.zeros((rows.size, d))
-            q[:, cols] = meas[rows, f]
-            start = None if s0 is None else s0[rows, f]
-            res = net.complete(q, p, s0=start, **self.search)
-            lim = _free_limits(self.limits, f)
-            free = np.clip(res.s, lim[:, 0], lim[:, 1])
-            clipped = np.any(free != res.s, axis=1)
-            angles[rows[:, None], finger_joint_index(f)[None, :]] = self.digit_angles(f, free)
-            s_out[rows, f] = free
-            outside[rows, f] = res.outside | clipped
+        free_all = np.full((B, 5, 3), np.nan)
+        rows, fing = np.nonzero(ok)
+        if rows.size:
+            # one recall for all (frame, digit) queries: digit f's block of the stacked network
+            M = rows.size
+            q = np.zeros((M, 5 * d))
+            P = np.zeros((M, 5 * d))
+            block = fing[:, None] * d + np.arange(d)[None, :]
+            q[np.arange(M)[:, None], block[:, cols]] = meas[rows, fing]
+            P[np.arange(M)[:, None], block] = p[None, :]
+            start = None
+            if s0 is not None:
+                u0 = (s0[rows, fing] - self._lo[fing]) / self._span[fing]
+                start = np.where(np.isfinite(u0), u0, 0.5)
+            with _serial_search():
+                res = self.net.complete(q, P, s0=start, **(self.search_mono if mode == "mono" else self.search))
+            u = np.clip(res.s, 0.0, 1.0)
+            clipped = np.any(u != res.s, axis=1)
+            free = self._lo[fing] + u * self._span[fing]
+            for f in range(5):
+                sel = fing == f
+                if np.any(sel):
+                    r = rows[sel]
+                    angles[r[:, None], finger_joint_index(f)[None, :]] = self.digit_angles(f, free[sel])
+            s_out[rows, fing] = free
+            free_all[rows, fing] = free
+            outside[rows, fing] = res.outside | clipped
         tips = self.fingertips(angles)
         for f in range(5):
             rows = np.flatnonzero(ok[:, f])
             if rows.size == 0:
                 continue
-            if mono:
+            if mode == "mono":
                 residual[rows, f] = np.linalg.norm(self._pixels(tips[rows, f]) - meas[rows, f], axis=1)
+            elif mode == "observed":
+                obs = self._observed(f, free_all[rows, f], tips[rows, f])
+                residual[rows, f] = np.linalg.norm(1000.0 * obs - meas[rows, f], axis=1)
             else:
                 residual[rows, f] = np.linalg.norm(1000.0 * tips[rows, f] - meas[rows, f], axis=1)
-        sigma = RESIDUAL_SIGMA_PX if mono else RESIDUAL_SIGMA_MM
+        sigma = RESIDUAL_SIGMA_PX if mode == "mono" else RESIDUAL_SIGMA_MM
+        limit = self.reject_residual.get(mode)
+        rejected = ok & (residual > limit) if limit is not None else np.zeros_like(ok)
+        if np.any(rejected):
+            # a measurement the digit cannot reach is a false match: hold the digit instead
+            for f in range(5):
+                rows = np.flatnonzero(rejected[:, f])
+                if rows.size:
+                    jf = finger_joint_index(f)
+                    angles[rows[:, None], jf[None, :]] = prev[rows[:, None], jf[None, :]]
+                    s_out[rows, f] = prev[rows][:, jf[:3]]
+            ok = ok & ~rejected
+            tips = self.fingertips(angles)
         conf = np.where(ok, np.exp(-0.5 * (np.nan_to_num(residual) / sigma) ** 2), 0.0)
-        out = PostureResult(angles, tips, residual, conf, ok, outside, s_out)
-        if single:
-            out = PostureResult(*(v[0] for v in (angles, tips, residual, conf, ok, outside, s_out)))
-        return out
+        fields = (angles, tips, residual, conf, ok, outside, s_out, rejected)
+        return PostureResult(*(v[0] for v in fields)) if single else PostureResult(*fields)
 
     def fingertips(self, angles_deg):
         """Forward kinematics: (B, 20) degrees -> (B, 5, 3) metres, hand frame."""
@@ -328,13 +479,17 @@ class PostureTracker:
     Parameters
     ----------
     posture : HandPosture
-    mono : bool
-        Feed pixels to :meth:`HandPosture.solve_mono` instead of 3-D tips.
+    mode : {"tip", "observed", "mono"}
+        What the measurements are: 3-D fingertips (:meth:`HandPosture.solve`),
+        stereo-observed points (:meth:`HandPosture.solve_observed`) or
+        left-image pixels (:meth:`HandPosture.solve_mono`).
     """
 
-    def __init__(self, posture, mono=False):
+    def __init__(self, posture, mode="tip"):
         self.posture = posture
-        self.mono = bool(mono)
+        if mode not in ("tip", "observed", "mono"):
+            raise ValueError(f"mode must be 'tip', 'observed' or 'mono', got {mode!r}")
+        self.mode = mode
         self.last_angles = posture.rest_angles()
         self.last_s = None
 
@@ -361,9 +516,11 @@ class PostureTracker:
         PostureResult
         """
         found = np.asarray(found, dtype=bool)
-        solve = self.posture.solve_mono if self.mono else self.posture.solve
+        solve = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
+                 "mono": self.posture.solve_mono}[self.mode]
         res = solve(measurements, s0=self.last_s, found=found, prev_angles=self.last_angles)
-        # a digit not found in a frame holds the angles of its latest earlier frame
+        # a digit not found (or rejected) in a frame holds the angles of its latest earlier frame
+        found = res.found
         B = found.shape[0]
         for f in range(5):
             hit = found[:, f]

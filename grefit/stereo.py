@@ -124,10 +124,20 @@ class TipStereo:
     min_texture : float
         Least weighted grey-level standard deviation of a template; flatter
         templates are not matched.
+    near_margin : float
+        If > 0, of the correlation peaks within this margin of the best one
+        the one of the largest disparity (the nearest surface) is taken.
+    fallback_half : int or None
+        Tips whose match fails the checks are tried again with templates of
+        this half size (a smaller template straddles fewer occlusion edges).
+    min_uniqueness : float
+        Least margin of the best correlation over the best other local
+        maximum along the line (ambiguous matches are refused).
     """
 
-    def __init__(self, rig, half=9, depth_range=(0.15, 1.5), lr_tol=1.0, min_score=0.6,
-                 color_sigma=30.0, inset=4.0, lk_iter=4, min_texture=2.0):
+    def __init__(self, rig, half=5, depth_range=(0.15, 1.5), lr_tol=1.0, min_score=0.6,
+                 color_sigma=30.0, inset=4.0, lk_iter=4, min_texture=2.0, near_margin=0.0, fallback_half=3,
+                 min_uniqueness=0.05):
         self.rig = rig
         self.rect = rig.rectify()
         P1, P2 = self.rect.P1, self.rect.P2
@@ -150,6 +160,14 @@ class TipStereo:
         self.inset = float(inset)
         self.lk_iter = int(lk_iter)
         self.min_texture = float(min_texture)
+        self.near_margin = float(near_margin)
+        self.min_uniqueness = float(min_uniqueness)
+        self.fallback = None
+        if fallback_half is not None and int(fallback_half) != self.half:
+            self.fallback = TipStereo(rig, half=fallback_half, depth_range=depth_range, lr_tol=lr_tol,
+                                      min_score=min_score, color_sigma=color_sigma, inset=inset, lk_iter=lk_iter,
+                                      min_texture=min_texture, near_margin=near_margin, fallback_half=None,
+                                      min_uniqueness=min_uniqueness)
         self.width, self.height = rig.image_size
         n = 2 * self.half + 1
         self.n = n
@@ -259,6 +277,13 @@ class TipStereo:
         out.lr_error[bidx, tidx] = lr
         out.confidence[bidx, tidx] = conf
         out.ok[bidx, tidx] = ok
+        if self.fallback is not None:
+            retry = sel & ~out.ok
+            if np.any(retry):
+                m2 = self.fallback.measure(L, Rimg, tips, valid=retry, inward_px=inward_px)
+                take = retry & m2.ok
+                for name in ("disparity", "score", "lr_error", "confidence", "ok"):
+                    getattr(out, name)[take] = getattr(m2, name)[take]
         good = out.ok
         if np.any(good):
             out.points_cam[good] = self.triangulate(rect[good], out.disparity[good])
@@ -343,6 +368,14 @@ class TipStereo:
         j = np.argmax(scores, axis=1)
         ar = np.arange(T)
         best = scores[ar, j]
+        if self.near_margin > 0:
+            # occlusion: of the peaks nearly as good as the best, the nearest surface (largest disparity)
+            peak = np.zeros_like(scores, dtype=bool)
+            peak[:, 1:-1] = (scores[:, 1:-1] >= scores[:, :-2]) & (scores[:, 1:-1] >= scores[:, 2:])
+            cand = peak & (scores >= (best - self.near_margin)[:, None])
+            first = np.argmax(cand, axis=1)  # band index grows as disparity falls
+            j = np.where(cand.any(axis=1), first, j)
+            best = scores[ar, j]
         inner = (j > 0) & (j < npos - 1) & np.isfinite(best)
         jm, jp = np.clip(j - 1, 0, npos - 1), np.clip(j + 1, 0, npos - 1)
         sm, sp = scores[ar, jm], scores[ar, jp]
@@ -356,10 +389,12 @@ class TipStereo:
             pos = self._refine(band, tmpl, w, pos)
         d = (xi - k - c0) - pos
         # distinctness: the best score against the best one outside +-3 positions
-        far = scores.copy()
-        idx = j[:, None] + np.arange(-3, 4)[None, :]
-        np.put_along_axis(far, np.clip(idx, 0, npos - 1), -np.inf, axis=1)
-        second = far.max(axis=1)
+        # uniqueness: the best against the best other local maximum of the scores
+        peak = np.zeros(scores.shape, bool)
+        peak[:, 1:-1] = (scores[:, 1:-1] >= scores[:, :-2]) & (scores[:, 1:-1] > scores[:, 2:])
+        near = np.abs(np.arange(npos)[None, :] - j[:, None]) <= 2
+        others = np.where(peak & ~near & np.isfinite(scores), scores, -np.inf)
+        second = others.max(axis=1)
         # left-right check: the right patch at the match, searched back along the left rows
         xr = np.round(xi - d).astype(int)
         inside = (xr >= k) & (xr < W - k) & np.isfinite(d)
@@ -371,10 +406,12 @@ class TipStereo:
         jb = np.argmax(sb, axis=1)
         lr = np.abs((lc0 + jb + k) - xr - d)
         texture = np.sqrt(np.maximum(var_t, 0.0))
-        ok = (inside & inner & (best >= self.min_score) & (lr <= self.lr_tol) & (texture >= self.min_texture)
-              & (d >= self.d_lo) & (d <= self.d_hi))
         with np.errstate(invalid="ignore"):
-            distinct = np.where(np.isfinite(second), np.clip((best - second) / np.maximum(1.0 - second, 1e-6), 0, 1), 1.0)
+            unique = np.where(np.isfinite(second), best - second, 1.0)
+        ok = (inside & inner & (best >= self.min_score) & (lr <= self.lr_tol) & (texture >= self.min_texture)
+              & (unique >= self.min_uniqueness) & (d >= self.d_lo) & (d <= self.d_hi))
+        with np.errstate(invalid="ignore"):
+            distinct = np.clip(unique / np.maximum(1.0 - np.where(np.isfinite(second), second, 0.0), 1e-6), 0, 1)
             conf = np.where(ok, np.clip((best - self.min_score) / (1.0 - self.min_score), 0, 1) * (0.5 + 0.5 * distinct), 0.0)
         return d, np.where(np.isfinite(best), best, np.nan), lr, conf, ok
 

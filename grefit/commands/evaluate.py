@@ -1,0 +1,83 @@
+"""``grefit evaluate``: end-to-end accuracy of the pipeline on rendered postures.
+
+Renders postures (random, uniform within the limits with the coupling, or
+the given ones) with the rig and palm placement, runs the pipeline from the
+pixels and compares with the ground truth (:mod:`grefit.evaluation`).
+``--json`` prints the summary as one JSON object with the keys
+``fingertip_mean_mm fingertip_max_mm angle_mean_deg angle_max_deg
+psom_stage_mean_mm psom_stage_max_mm detection_mean_px visible_fraction
+frames_per_second`` plus counts, ``all_visible``, ``with_hidden`` (postures
+with hidden fingertips, reported apart) and ``per_finger``.
+"""
+
+from __future__ import annotations
+
+import json
+
+from psom._cli import UsageError
+
+
+def add_arguments(p):
+    p.add_argument("--n", type=int, default=1000, metavar="N", help="random postures (default 1000)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--rig", metavar="RIG.yaml", help="stereo rig (default data/rig.yaml)")
+    p.add_argument("--palm", metavar="PALM.json", help="palm placement (default data/palm_pose.json)")
+    p.add_argument("--postures", metavar="POSTURES.json", help="evaluate these postures instead (synth format)")
+    p.add_argument("--detector", choices=("cnn", "llm", "oracle"), default="cnn",
+                   help="fingertip detector; oracle = the renderer's true tip pixels (default cnn)")
+    p.add_argument("--mono", action="store_true", help="mono mode (random postures then follow the tendon coupling)")
+    p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="render background")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _fmt(v, unit=""):
+    return "n/a" if v is None else f"{v:.3f}{unit}"
+
+
+def format_summary(s):
+    """A short human-readable table of an evaluation summary."""
+    lines = [
+        f"postures {s['n_postures']} ({s['mode']}, detector {s['detector']}), tips visible in both views "
+        f"{s['n_visible_tips']}/{s['n_tips']} ({_fmt(s['visible_fraction'])}), measured {s['n_measured']}, missed {s['n_missed']}",
+        f"fingertip error   mean {_fmt(s['fingertip_mean_mm'], ' mm')}   max {_fmt(s['fingertip_max_mm'], ' mm')}",
+        f"angle error       mean {_fmt(s['angle_mean_deg'], ' deg')}   max {_fmt(s['angle_max_deg'], ' deg')}",
+        f"PSOM stage        mean {_fmt(s['psom_stage_mean_mm'], ' mm')}   max {_fmt(s['psom_stage_max_mm'], ' mm')}"
+        f"   ({s['n_psom_tips']} true 3-D tips)",
+        f"detection         mean {_fmt(s['detection_mean_px'], ' px')}",
+        f"throughput        {_fmt(s['frames_per_second'], ' frames/s')} (detect + stereo + PSOM)",
+        f"with hidden tips  {s['with_hidden']['n_postures']} postures, {s['with_hidden']['n_hidden_tips']} hidden tips "
+        f"(their visible tips: mean {_fmt(s['with_hidden']['fingertip_mean_mm'], ' mm')})",
+    ]
+    return "\n".join(lines)
+
+
+def run(args):
+    import numpy as np
+
+    from ..evaluation import evaluate_postures, random_test_postures
+    from ..hand import HandModel
+    from ..render import RenderError, RenderStyle
+    from ._inputs import load_palm_pose, load_postures_json, load_rig
+
+    rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
+    hand = HandModel()
+    if args.postures:
+        angles = load_postures_json(args.postures, hand)
+    else:
+        if args.n <= 0:
+            raise UsageError(f"--n must be positive, got {args.n}")
+        angles = random_test_postures(args.n, args.seed, hand, mono=args.mono)
+    style = RenderStyle(background=args.background, seed=args.seed)
+    try:
+        summary = evaluate_postures(np.asarray(angles), rig, palm, detector=args.detector, mono=args.mono,
+                                    style=style, progress=not args.quiet, hand=hand)
+    except FileNotFoundError as e:
+        raise UsageError(f"detector: {e}") from None
+    except RenderError as e:
+        raise UsageError(str(e)) from None
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_summary(summary))
+    return 0

@@ -1,0 +1,157 @@
+"""grefit.posture: the five finger PSOMs against the hand model's forward kinematics."""
+
+import numpy as np
+import pytest
+
+from grefit.evaluation import random_test_postures
+from grefit.hand import HandModel
+from grefit.posture import HandPosture, PostureTracker, finger_joint_index, mono_couple
+from grefit.rig import default_palm_pose, default_rig
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return HandModel()
+
+
+@pytest.fixture(scope="module")
+def placed(hand):
+    return HandPosture(hand, rig=default_rig(), palm_pose=default_palm_pose(), tip_depth_mix=0.4)
+
+
+def test_grid_is_the_papers_4x4x5_and_passes_through_fk(hand):
+    hp = HandPosture(hand)
+    assert len(hp.nets) == 5
+    for f, net in enumerate(hp.nets):
+        assert net.shape == (4, 4, 5)
+        nodes = net._node_s  # (80, 3) free joints, degrees
+        a4 = hp.digit_angles(f, nodes)
+        tips = 1000.0 * hand.finger_tip(hp.fingers[f], a4)
+        assert np.allclose(net.weights.reshape(-1, net.d)[:, :3], tips)
+        assert np.allclose(net.weights.reshape(-1, net.d)[:, 3:7], a4)
+        # Chebyshev zeros strictly inside the joint ranges
+        lim = hand.limits_deg[finger_joint_index(f)[:3]]
+        for a, (lo, hi) in zip(net.axes, lim):
+            assert lo < a[0] and a[-1] < hi
+
+
+def test_psom_stage_accuracy_against_fk(hand):
+    """True 3-D fingertips in, forward kinematics of the recovered angles out (the paper's measure)."""
+    hp = HandPosture(hand)
+    angles = random_test_postures(400, 11, hand)
+    tips = hand.fingertips(angles)
+    res = hp.solve(tips)
+    err = 1000.0 * np.linalg.norm(res.tips_hand - tips, axis=2)
+    assert err.mean() < 0.3 and err.max() < 2.0
+    assert np.abs(res.angles_deg - angles).mean() < 1.0
+    # within the limits and coupled, always
+    assert hand.within_limits(res.angles_deg).all()
+    assert hand.is_coupled(res.angles_deg).all()
+    assert res.found.all() and not res.rejected.any()
+    assert np.all(res.residual < 2.0)
+
+
+def test_chebyshev_beats_equidistant(hand):
+    angles = random_test_postures(300, 5, hand)
+    tips = hand.fingertips(angles)
+    errs = {}
+    for kind in ("chebyshev", "equidistant"):
+        res = HandPosture(hand, node_kind=kind).solve(tips)
+        errs[kind] = np.linalg.norm(res.tips_hand - tips, axis=2).mean()
+    assert errs["chebyshev"] < errs["equidistant"]
+
+
+def test_single_and_batch_agree(hand):
+    hp = HandPosture(hand)
+    angles = random_test_postures(4, 2, hand)
+    tips = hand.fingertips(angles)
+    batch = hp.solve(tips)
+    one = hp.solve(tips[2])
+    assert one.angles_deg.shape == (20,)
+    assert np.allclose(one.angles_deg, batch.angles_deg[2], atol=1e-6)
+
+
+def test_observed_point_embedding(hand, placed):
+    """Stereo-observed points (k = 0.4) map back to the postures that produced them."""
+    angles = random_test_postures(200, 3, hand)
+    tips = hand.fingertips(angles)
+    obs = np.stack([placed._observed(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    # the observed point lies on the tip's line of sight, between the depths of the tip and its cap's centre
+    pose = default_palm_pose()
+    t_c, o_c = pose.apply(tips), pose.apply(obs)
+    cos = np.sum(t_c * o_c, axis=2) / np.linalg.norm(t_c, axis=2) / np.linalg.norm(o_c, axis=2)
+    assert np.all(cos > 1 - 1e-9)
+    frames = hand.forward(angles)
+    axis = np.stack([frames[:, 1 + 3 * f + 2, :3, 1] for f in range(5)], axis=1)
+    radius = np.array([hand.radii[f][-1] for f in placed.fingers])
+    c_c = pose.apply(tips - radius[None, :, None] * axis)
+    lo = np.minimum(t_c[..., 2], c_c[..., 2]) - 1e-12
+    hi = np.maximum(t_c[..., 2], c_c[..., 2]) + 1e-12
+    assert np.all((o_c[..., 2] >= lo) & (o_c[..., 2] <= hi))
+    res = placed.solve_observed(obs)
+    err = 1000.0 * np.linalg.norm(res.tips_hand - tips, axis=2)
+    assert err.mean() < 0.3 and np.all(res.residual[res.found] < 2.0)
+    # with k = 0 the observed point is the fingertip itself
+    hp0 = HandPosture(hand, rig=default_rig(), palm_pose=pose, tip_depth_mix=0.0)
+    obs0 = np.stack([hp0._observed(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    assert np.allclose(obs0, tips)
+
+
+def test_mono_pixels_under_the_tendon_coupling(hand, placed):
+    rig, pose = default_rig(), default_palm_pose()
+    angles = random_test_postures(200, 4, hand, mono=True)
+    assert np.allclose(mono_couple(angles, hand.limits_deg), angles)
+    tips = hand.fingertips(angles)
+    px = rig.project(pose.apply(tips).reshape(-1, 3), "left").reshape(-1, 5, 2)
+    res = placed.solve_mono(px)
+    err = 1000.0 * np.linalg.norm(res.tips_hand - tips, axis=2)
+    # a line of sight can cross a curling finger's workspace twice: most tips exact, some on the other branch
+    assert np.median(err) < 1.0
+    assert np.mean(err < 2.0) > 0.7
+    assert np.nanmedian(res.residual) < 1.0  # pixels
+
+
+def test_unreachable_measurement_is_rejected_and_held(hand, placed):
+    angles = random_test_postures(3, 6, hand)
+    tips = hand.fingertips(angles)
+    obs = np.stack([placed._observed(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    obs[1, 2] += [0.0, 0.0, 0.08]  # 8 cm off the middle finger's workspace
+    prev = hand.couple(np.full(20, 10.0))
+    res = placed.solve_observed(obs, prev_angles=prev)
+    assert res.rejected[1, 2] and not res.found[1, 2] and res.confidence[1, 2] == 0
+    assert np.allclose(res.angles_deg[1, 8:12], prev[8:12])
+    assert res.found.sum() == 14
+
+
+def test_tracker_warm_start_and_held_digits(hand, placed):
+    angles = random_test_postures(6, 8, hand)
+    tips = hand.fingertips(angles)
+    obs = np.stack([placed._observed(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    found = np.ones((6, 5), bool)
+    found[2:5, 3] = False  # the ring fingertip is lost for three frames
+    obs[~found] = np.nan
+    tr = PostureTracker(placed, mode="observed")
+    res = tr.update(obs[:4], found[:4])
+    res2 = tr.update(obs[4:], found[4:])
+    ring = finger_joint_index(3)
+    assert np.allclose(res.angles_deg[2, ring], res.angles_deg[1, ring])
+    assert np.allclose(res.angles_deg[3, ring], res.angles_deg[1, ring])
+    assert np.allclose(res2.angles_deg[0, ring], res.angles_deg[1, ring])
+    assert not res.found[2:, 3].any() and not res2.found[0, 3] and res2.found[1, 3]
+    assert np.allclose(res2.angles_deg[1, ring], angles[5, ring], atol=1.0)
+    # the state survives a checkpoint round trip
+    state = tr.state()
+    tr2 = PostureTracker(placed, mode="observed")
+    tr2.set_state(state)
+    assert np.allclose(tr2.last_angles, tr.last_angles) and np.allclose(tr2.last_s, tr.last_s)
+
+
+def test_bad_arguments(hand):
+    with pytest.raises(ValueError):
+        HandPosture(hand, node_kind="random")
+    with pytest.raises(ValueError):
+        HandPosture(hand).solve(np.zeros((4, 3)))
+    with pytest.raises(ValueError):
+        HandPosture(hand).solve_mono(np.zeros((5, 2)))
+    with pytest.raises(ValueError):
+        PostureTracker(HandPosture(hand), mode="x")

@@ -1,0 +1,189 @@
+"""grefit.stereo: local disparity on synthetic stereo pairs of known disparity."""
+
+import cv2
+import numpy as np
+import pytest
+
+from grefit.rig import PalmPose, StereoRig
+from grefit.stereo import TipStereo, depth_range_for, to_camera, to_hand
+
+K = np.array([[800.0, 0, 319.5], [0, 800.0, 239.5], [0, 0, 1]])
+W, H = 640, 480
+
+
+def plain_rig():
+    return StereoRig(K, np.zeros(5), K, np.zeros(5), np.eye(3), [-0.06, 0, 0], (W, H))
+
+
+def blob_texture(seed, n=6000, colour=None):
+    """Random Gaussian blobs: a texture evaluated exactly at any sub-pixel shift."""
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(-1, 1, (n, 3)) if colour is None else np.asarray(colour) * rng.uniform(0.3, 1, (n, 1))
+    return dict(x=rng.uniform(-300, W + 300, n), y=rng.uniform(-20, H + 20, n), s=rng.uniform(1.5, 4, n), c=c)
+
+
+def draw(tex, shift=0.0, mask=None, base=128.0):
+    """Render the blobs shifted left by ``shift`` pixels (the right view of a disparity ``shift``)."""
+    img = np.full((H, W, 3), base, np.float32)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    for x, y, s, c in zip(tex["x"], tex["y"], tex["s"], tex["c"]):
+        x = x - shift
+        x0, x1 = int(max(0, x - 4 * s)), int(min(W, x + 4 * s + 1))
+        y0, y1 = int(max(0, y - 4 * s)), int(min(H, y + 4 * s + 1))
+        if x1 <= x0 or y1 <= y0:
+            continue
+        g = np.exp(-((xx[y0:y1, x0:x1] - x) ** 2 + (yy[y0:y1, x0:x1] - y) ** 2) / (2 * s * s))
+        img[y0:y1, x0:x1] += g[..., None] * c * 110
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def texture_pair():
+    tex = blob_texture(1)
+    d = 101.37
+    return draw(tex), draw(tex, d), d
+
+
+def test_constant_disparity_sub_pixel(texture_pair):
+    left, right, d = texture_pair
+    st = TipStereo(plain_rig(), depth_range=(0.3, 0.8))
+    rng = np.random.default_rng(0)
+    tips = np.c_[rng.uniform(160, 620, 10), rng.uniform(20, 460, 10)]
+    m = st.measure(left, right, tips)
+    ok = m.ok[0]
+    assert ok.sum() >= 8  # a template on a nearly flat patch of the texture may be refused
+    assert np.abs(m.disparity[0] - d).max() < 0.05
+    # triangulation: depth f B / d on the left line of sight
+    z = 800.0 * 0.06 / d
+    P = m.points_cam[0][ok]
+    assert np.allclose(P[:, 2], z, rtol=1e-3)
+    assert np.allclose(P[:, 0], (tips[ok, 0] - K[0, 2]) * P[:, 2] / K[0, 0], atol=1e-6)
+    assert np.isnan(m.points_cam[0][~ok]).all()
+    assert np.all(m.lr_error[0] < 0.5) and np.all(m.confidence[0][m.ok[0]] > 0.5)
+
+
+def test_batch_matches_single(texture_pair):
+    left, right, _ = texture_pair
+    st = TipStereo(plain_rig(), depth_range=(0.3, 0.8))
+    tips = np.array([[300.0, 200.0], [400.5, 250.2], [500.0, 100.0], [250.0, 300.0], [350.0, 420.0]])
+    one = st.measure(left, right, tips)
+    many = st.measure(np.stack([left, left]), np.stack([right, right]), np.stack([tips, tips[::-1]]))
+    assert np.allclose(many.disparity[0], one.disparity[0])
+    assert np.allclose(many.disparity[1], one.disparity[0][::-1])
+
+
+def test_refinement_beats_parabola(texture_pair):
+    left, right, d = texture_pair
+    rng = np.random.default_rng(1)
+    tips = np.c_[rng.uniform(160, 620, 20), rng.uniform(20, 460, 20)]
+    lk = TipStereo(plain_rig(), depth_range=(0.3, 0.8)).measure(left, right, tips)
+    para = TipStereo(plain_rig(), depth_range=(0.3, 0.8), lk_iter=0).measure(left, right, tips)
+    assert np.abs(lk.disparity - d).mean() < 0.5 * np.abs(para.disparity - d).mean()
+
+
+def test_foreground_at_occlusion_edge():
+    """A tip on the boundary of a nearer disc of another colour takes the disc's disparity."""
+    d_back, d_front = 70.0, 110.0
+    back = blob_texture(2, colour=(0.2, 0.6, 1.0))
+    front = blob_texture(3, colour=(1.0, 0.7, 0.5))
+    cx, cy, r = 420.0, 240.0, 45.0
+    yy, xx = np.mgrid[0:H, 0:W]
+
+    def view(shift_b, shift_f):
+        img_b = draw(back, shift_b, base=60)
+        img_f = draw(front, shift_f, base=200)
+        inside = (xx - (cx - shift_f)) ** 2 + (yy - cy) ** 2 <= r * r
+        return np.where(inside[..., None], img_f, img_b)
+
+    left, right = view(0.0, 0.0), view(d_back, d_front)
+    ang = np.radians([0, 60, 120, 180, 240, 300])
+    tips = np.c_[cx + (r - 1.5) * np.cos(ang), cy + (r - 1.5) * np.sin(ang)]
+    m = TipStereo(plain_rig(), depth_range=(0.3, 0.8)).measure(left, right, tips, inward_px=(cx, cy))
+    assert m.ok[0].sum() >= 5
+    assert np.all(np.abs(m.disparity[0][m.ok[0]] - d_front) < 1.0)
+
+
+def test_textureless_and_unrelated_are_rejected(texture_pair):
+    left, _, _ = texture_pair
+    st = TipStereo(plain_rig(), depth_range=(0.3, 0.8))
+    flat = np.full_like(left, 90)
+    tips = np.array([[300.0, 200.0], [400.0, 250.0], [500.0, 100.0]])
+    assert not st.measure(flat, flat, tips).ok.any()
+    # an unrelated right image: the score, uniqueness and left-right checks refuse most
+    # (small templates do match random texture by chance; the PSOMs' residual catches more)
+    other = draw(blob_texture(9))
+    rng = np.random.default_rng(0)
+    many = np.c_[rng.uniform(160, 620, 60), rng.uniform(20, 460, 60)]
+    assert st.measure(left, other, many).ok.mean() < 0.5
+    assert st.measure(left, draw(blob_texture(1), 101.37), many).ok.mean() > 0.8
+
+
+def test_rectified_rig_with_rotation_and_distortion():
+    """A textured plane seen by a verged, distorted rig: triangulated points lie on the plane."""
+    ang = np.radians(3.0)
+    R = cv2.Rodrigues(np.array([0.0, ang, 0.01]))[0]
+    T = np.array([-0.06, 0.002, 0.001])
+    D1 = np.array([-0.05, 0.01, 0, 0, 0])
+    D2 = np.array([-0.04, 0.008, 0, 0, 0])
+    K2 = K.copy()
+    K2[0, 0] = K2[1, 1] = 810.0
+    rig = StereoRig(K, D1, K2, D2, R, T, (W, H))
+    Z = 0.45
+    rng = np.random.default_rng(4)
+    n = 20000
+    bx, by = rng.uniform(-0.3, 0.3, n), rng.uniform(-0.22, 0.22, n)
+    bs, bc = rng.uniform(0.0015, 0.004, n), rng.uniform(-1, 1, (n, 3))
+
+    def view(Kv, Dv, Rv, tv):
+        uv = np.stack(np.meshgrid(np.arange(W), np.arange(H)), -1).reshape(-1, 1, 2).astype(np.float64)
+        ray = cv2.undistortPoints(uv, Kv, Dv).reshape(-1, 2)
+        d = np.c_[ray, np.ones(len(ray))] @ Rv  # view ray in the left camera frame
+        c = -Rv.T @ tv
+        s = (Z - c[2]) / d[:, 2]
+        P = c + s[:, None] * d
+        img = np.full((H * W, 3), 128.0)
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(np.c_[bx, by])
+        for k in range(4):
+            dist, j = tree.query(P[:, :2], k=[k + 1])
+            j = j[:, 0]
+            g = np.exp(-((P[:, 0] - bx[j]) ** 2 + (P[:, 1] - by[j]) ** 2) / (2 * bs[j] ** 2))
+            img += g[:, None] * bc[j] * 110
+        return np.clip(img, 0, 255).reshape(H, W, 3).astype(np.uint8)
+
+    left = view(K, D1, np.eye(3), np.zeros(3))
+    right = view(K2, D2, R, T)
+    st = TipStereo(rig, depth_range=(0.3, 0.7))
+    assert not st.identity
+    tips = np.c_[rng.uniform(150, 560, 12), rng.uniform(60, 420, 12)]
+    m = st.measure(left, right, tips)
+    assert m.ok.sum() >= 9
+    z = m.points_cam[0][m.ok[0], 2]
+    assert np.abs(z - Z).max() < 0.002
+    # the line of sight of each measured point passes through its left pixel
+    uv = rig.project(m.points_cam[0][m.ok[0]], "left")
+    assert np.abs(uv - tips[m.ok[0]]).max() < 0.05
+
+
+def test_hand_frame_round_trip_and_depth_range():
+    R = cv2.Rodrigues(np.array([0.3, -0.2, 0.1]))[0]
+    pose = PalmPose(R, [0.01, 0.09, 0.37])
+    pts = np.random.default_rng(0).normal(size=(7, 3)) * 0.05
+    assert np.allclose(to_hand(to_camera(pts, pose), pose), pts)
+    near, far = depth_range_for(pose)
+    assert near < 0.37 < far
+
+
+def test_bad_inputs():
+    st = TipStereo(plain_rig())
+    img = np.zeros((H, W, 3), np.uint8)
+    with pytest.raises(ValueError):
+        st.measure(img, img[:, :320], np.zeros((5, 2)))
+    with pytest.raises(ValueError):
+        st.measure(img[:240], img[:240], np.zeros((5, 2)))
+    with pytest.raises(ValueError):
+        TipStereo(plain_rig(), depth_range=(1.0, 0.5))
+    # tips outside the image or NaN are simply not measured
+    m = st.measure(img, img, np.array([[np.nan, 3.0], [-50.0, 10.0], [700.0, 20.0]]))
+    assert not m.ok.any() and np.isnan(m.points_cam).all()

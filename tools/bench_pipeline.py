@@ -1,0 +1,157 @@
+"""Throughput of ``grefit process`` on a 640x480 stereo clip, per stage.
+
+Synthesises a clip with the default rig (``grefit synth``; cached in
+``out/bench_clip`` unless ``--fresh``), then measures
+
+* decode : both videos decoded and converted to RGB, nothing else;
+* process: decode (in its thread) + detect + stereo + PSOM, as ``grefit
+  process`` runs them without ``--render``, wall clock;
+* per stage: the seconds each stage spent (decode overlaps the others);
+* render : the reconstruction view of ``--render``, per frame.
+
+It prints a table (or ``--json``) with frames per second, milliseconds per
+frame, and the ratio of the process time to decoding alone.
+
+    .venv/bin/python tools/bench_pipeline.py [--frames 300] [--detector cnn|llm|labels] [--batch 32] [--json]
+
+``--detector labels`` feeds the clip's true tip pixels (no detector cost).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+class LabelDetector:
+    """The clip's ground-truth tip pixels, in frame order (costs nothing)."""
+
+    def __init__(self, labels_path):
+        from grefit.detect.common import Detections
+
+        self._D = Detections
+        doc = json.loads(Path(labels_path).read_text())
+        self.xy = np.array([f["pixels_left"] for f in doc["frames"]], float)
+        self.vis = np.array([f["visible"] for f in doc["frames"]], bool)
+        self.i = 0
+
+    def detect(self, images):
+        b = len(images)
+        s = slice(self.i, self.i + b)
+        self.i += b
+        return self._D(self.xy[s], self.vis[s].astype(float), np.ones(b, bool))
+
+
+def make_clip(folder, frames, seed, fresh):
+    from grefit.commands import synth as synth_cmd
+
+    folder = Path(folder)
+    doc = folder / "labels.json"
+    if not fresh and doc.exists():
+        if json.loads(doc.read_text()).get("n_frames") == frames:
+            return folder
+    synth_cmd.run(argparse.Namespace(out_dir=str(folder), frames=frames, seed=seed, rig=None, postures=None, fps=30.0,
+                                     palm=None, background="plain", noise=0.0, blur=0.0, force=True))
+    return folder
+
+
+def bench(folder, detector, batch, render_frames):
+    from grefit.pipeline import Pipeline, load_detector
+    from grefit.rig import default_palm_pose
+    from grefit.rig import StereoRig
+    from grefit.stereo_video import open_stereo
+
+    rig = StereoRig.load(folder / "rig.yaml")
+    palm = default_palm_pose()
+    left, right = folder / "left.mp4", folder / "right.mp4"
+    # decode alone
+    t0 = time.perf_counter()
+    with open_stereo(left, right) as reader:
+        n_dec = sum(len(idx) for idx, _, _ in reader.batches(batch))
+    t_decode = time.perf_counter() - t0
+    det = LabelDetector(folder / "labels.json") if detector == "labels" else load_detector(detector)
+    pipe = Pipeline(rig, palm, det)
+    # warm-up on a few frames (model load, first-call allocations), then reset
+    with open_stereo(left, right) as reader:
+        idx, l, r = next(iter(reader.batches(batch)))
+        pipe.process(idx, l, r)
+    pipe.reset()
+    pipe.times.__init__()
+    if detector == "labels":
+        det.i = 0
+    t0 = time.perf_counter()
+    with open_stereo(left, right) as reader:
+        n = 0
+        for idx, l, r in reader.batches(batch):
+            pipe.process(idx, l, r)
+            n += len(idx)
+        dec_busy = reader.decode_seconds
+    t_process = time.perf_counter() - t0
+    # render stage
+    from grefit.render import Renderer
+
+    ren = Renderer(*rig.image_size)
+    a = np.zeros(20)
+    ren.render(a, rig, "left", palm)
+    angles = np.zeros((render_frames, 20))
+    t0 = time.perf_counter()
+    for x in angles:
+        ren.render(x, rig, "left", palm)
+    t_render = (time.perf_counter() - t0) / max(render_frames, 1)
+    T = pipe.times
+    return {
+        "frames": n,
+        "batch": batch,
+        "detector": detector,
+        "cpu_count": os.cpu_count(),
+        "decode_only_fps": n_dec / t_decode,
+        "process_fps": n / t_process,
+        "process_over_decode": t_process / t_decode,
+        "ms_per_frame": {
+            "decode": 1000 * dec_busy / n,
+            "detect": 1000 * T.detect / n,
+            "stereo": 1000 * T.stereo / n,
+            "psom": 1000 * T.psom / n,
+            "render": 1000 * t_render,
+            "process_wall": 1000 * t_process / n,
+        },
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="throughput of grefit process, per stage")
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--detector", choices=("cnn", "llm", "labels"), default="cnn")
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--render-frames", type=int, default=30)
+    ap.add_argument("--clip", default=str(ROOT / "out" / "bench_clip"))
+    ap.add_argument("--fresh", action="store_true", help="synthesise the clip anew")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    folder = make_clip(args.clip, args.frames, args.seed, args.fresh)
+    r = bench(Path(folder), args.detector, args.batch, args.render_frames)
+    if args.json:
+        print(json.dumps(r, indent=2))
+        return 0
+    ms = r["ms_per_frame"]
+    print(f"{r['frames']} stereo pairs 640x480, batch {r['batch']}, detector {r['detector']}, {r['cpu_count']} CPUs")
+    print(f"{'stage':<14}{'ms/frame':>10}")
+    for k in ("decode", "detect", "stereo", "psom", "render"):
+        print(f"{k:<14}{ms[k]:>10.2f}")
+    print(f"{'process wall':<14}{ms['process_wall']:>10.2f}   ({r['process_fps']:.1f} pairs/s; decode alone "
+          f"{r['decode_only_fps']:.1f} pairs/s; process/decode = {r['process_over_decode']:.2f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
