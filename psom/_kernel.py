@@ -205,8 +205,7 @@ def _lm(s, xb, Pb, table, use_table, lo, hi, span, max_iter, tol, ftol, atol,
     return cost, False, nit
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def complete_grid(nodes, counts, bw, Wt, Wn, x, P, table, use_table, s0, use_s0, lo, hi,
+def _complete_grid(nodes, counts, bw, Wt, Wn, x, P, table, use_table, s0, use_s0, lo, hi,
                   max_iter, n_trials, tol, ftol, threshold, atol,
                   out_s, out_cost, out_conv, out_iter, out_trials):
     """Discrete start, LM and restarts for every query (rows of x), in parallel."""
@@ -282,3 +281,15 @@ def complete_grid(nodes, counts, bw, Wt, Wn, x, P, table, use_table, s0, use_s0,
                 break
         out_cost[b] = best_cost
         out_conv[b] = best_conv
+
+
+#: the batch in parallel over the cores; small batches run serially, where
+#: waking the thread pool would cost more than the search itself
+complete_grid_parallel = njit(cache=True, parallel=True, error_model="numpy")(_complete_grid)
+complete_grid_serial = njit(cache=True, error_model="numpy")(_complete_grid)
+
+
+def complete_grid(*args):
+    """:func:`_complete_grid`, parallel for batches of 64 queries and more."""
+    fn = complete_grid_parallel if args[5].shape[0] >= 64 else complete_grid_serial
+    fn(*args)
