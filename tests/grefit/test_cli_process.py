@@ -1,0 +1,244 @@
+"""``grefit process`` / ``evaluate`` / ``demo``: outputs, overwriting, resume, and the bad-input paths."""
+
+import csv
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+import grefit.commands.process as process_cmd
+import grefit.pipeline as pipeline_mod
+from grefit.cli import main
+from grefit.detect.common import Detections
+from grefit.hand import FINGERS, JOINT_NAMES
+
+N = 12
+
+
+class LabelDetector:
+    """The clip's true tip pixels in frame order; optionally no hand in some frames, or an interrupt."""
+
+    def __init__(self, labels_path, no_hand=(), interrupt_at=None, start=0):
+        doc = json.loads(open(labels_path).read())
+        self.xy = np.array([f["pixels_left"] for f in doc["frames"]], float)
+        self.vis = np.array([f["visible"] for f in doc["frames"]], bool)
+        self.no_hand = set(no_hand)
+        self.interrupt_at = interrupt_at
+        self.i = start
+
+    def detect(self, images):
+        b = len(images)
+        if self.interrupt_at is not None and self.i >= self.interrupt_at:
+            raise KeyboardInterrupt
+        idx = np.arange(self.i, self.i + b)
+        self.i += b
+        hand = np.array([i not in self.no_hand for i in idx])
+        return Detections(self.xy[idx], self.vis[idx].astype(float) * hand[:, None], hand)
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    out = tmp_path_factory.mktemp("clip")
+    assert main(["synth", str(out), "--frames", str(N), "--seed", "4"]) == 0
+    return out
+
+
+@pytest.fixture
+def use_labels(monkeypatch, clip):
+    def install(**kw):
+        """Each run loads a fresh detector (its frame counter starts at ``start``)."""
+        monkeypatch.setattr(pipeline_mod, "load_detector",
+                            lambda name="cnn", path=None: LabelDetector(clip / "labels.json", **kw))
+
+    install()
+    return install
+
+
+def run(args, capsys):
+    rc = main(args)
+    return rc, capsys.readouterr()
+
+
+def process_args(clip, out, *extra):
+    return ["process", str(clip / "left.mp4"), str(clip / "right.mp4"), "--rig", str(clip / "rig.yaml"),
+            "--out", str(out), "--quiet", *extra]
+
+
+def read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_process_writes_the_outputs(clip, tmp_path, use_labels, capsys):
+    out = tmp_path / "run"
+    rc, _ = run(process_args(clip, out, "--render"), capsys)
+    assert rc == 0
+    angles = read_csv(out / "angles.csv")
+    assert len(angles) == N and list(angles[0]) == ["frame", *JOINT_NAMES]
+    tips = read_csv(out / "fingertips.csv")
+    assert len(tips) == 5 * N and list(tips[0]) == ["frame", "finger", "x", "y", "z", "confidence", "found"]
+    assert [t["finger"] for t in tips[:5]] == list(FINGERS)
+    z = np.array([float(t["z"]) for t in tips])
+    assert np.all((z > 0.15) & (z < 0.6))
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_frames"] == N and s["mode"] == "stereo" and s["n_frames_without_hand"] == 0
+    assert not (out / ".partial").exists()
+    cap = cv2.VideoCapture(str(out / "reconstruction.mp4"))
+    ok, frame = cap.read()
+    assert ok and frame.shape == (480, 1280, 3)
+    # accuracy against the clip's ground truth
+    from grefit.commands.demo import clip_accuracy
+
+    shutil.copy(clip / "labels.json", out / "labels.json")
+    acc = clip_accuracy(out)
+    assert acc["measured_tips"] >= 0.5 * acc["visible_tips"] and acc["fingertip_mean_mm"] < 6.0
+
+
+def test_existing_outputs_need_force_and_survive_a_failure(clip, tmp_path, use_labels, capsys):
+    out = tmp_path / "run"
+    assert run(process_args(clip, out), capsys)[0] == 0
+    before = (out / "angles.csv").read_bytes()
+    rc, cap = run(process_args(clip, out), capsys)
+    assert rc == 2 and "exists" in cap.err and "--force" in cap.err and len(cap.err.strip().splitlines()) == 1
+    # --force with a bad rig: one-line error, the old outputs are kept
+    (tmp_path / "bad.yaml").write_text("%YAML:1.0\nK1: 3\n")
+    args = process_args(clip, out, "--force")
+    args[args.index("--rig") + 1] = str(tmp_path / "bad.yaml")
+    rc, cap = run(args, capsys)
+    assert rc == 2 and len(cap.err.strip().splitlines()) == 1 and "Traceback" not in cap.err
+    assert (out / "angles.csv").read_bytes() == before
+    assert run(process_args(clip, out, "--force"), capsys)[0] == 0
+
+
+def test_frames_without_a_hand_are_flagged_rows(clip, tmp_path, use_labels, capsys):
+    use_labels(no_hand=(3, 4))
+    out = tmp_path / "run"
+    assert run(process_args(clip, out), capsys)[0] == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frames_without_hand"] == [3, 4]
+    tips = read_csv(out / "fingertips.csv")
+    flagged = [t for t in tips if int(t["frame"]) in (3, 4)]
+    assert len(flagged) == 10 and all(t["found"] == "0" and float(t["confidence"]) == 0 for t in flagged)
+    angles = read_csv(out / "angles.csv")
+    assert angles[3] | {"frame": "2"} == angles[2] and angles[4] | {"frame": "2"} == angles[2]
+
+
+def test_interrupted_run_resumes(clip, tmp_path, use_labels, capsys, monkeypatch):
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    ref = tmp_path / "ref"
+    assert run(process_args(clip, ref, "--batch", "4"), capsys)[0] == 0
+    out = tmp_path / "run"
+    use_labels(interrupt_at=8)
+    rc, cap = run(process_args(clip, out, "--batch", "4"), capsys)
+    assert rc == 130 and not (out / "angles.csv").exists()
+    assert len(list((out / ".partial").glob("chunk_*.npz"))) == 2
+    use_labels(start=8)  # the detector sees the remaining frames only
+    args = [a for a in process_args(clip, out, "--batch", "4") if a != "--quiet"]  # with the progress output
+    rc, cap = run(args, capsys)
+    assert rc == 0 and "resuming at frame 8" in cap.out
+    assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
+    assert (out / "fingertips.csv").read_text() == (ref / "fingertips.csv").read_text()
+    assert not (out / ".partial").exists()
+
+
+def test_partial_of_other_inputs_needs_force(clip, tmp_path, use_labels, capsys):
+    out = tmp_path / "run"
+    (out / ".partial").mkdir(parents=True)
+    (out / ".partial" / "key.json").write_text('{"format": "other"}')
+    rc, cap = run(process_args(clip, out), capsys)
+    assert rc == 2 and "interrupted run" in cap.err
+    assert run(process_args(clip, out, "--force"), capsys)[0] == 0
+
+
+def write_frames(path, n, size=(640, 480), fps=30.0):
+    from grefit.video import VideoSink
+
+    with VideoSink(path, fps, size) as sink:
+        for i in range(n):
+            sink.write(np.full((size[1], size[0], 3), 40 + i, np.uint8))
+
+
+@pytest.mark.parametrize("case", ["missing", "junk", "length", "size", "fps", "rig_size", "two_with_sbs",
+                                  "no_right", "rig_missing", "out_is_file", "batch"])
+def test_bad_input_is_one_line_exit_2(clip, tmp_path, use_labels, capsys, case):
+    left, right = clip / "left.mp4", clip / "right.mp4"
+    args = None
+    if case == "missing":
+        left = tmp_path / "nope.mp4"
+    elif case == "junk":
+        right = tmp_path / "junk.mp4"
+        right.write_bytes(b"\x00not a video" * 100)
+    elif case == "length":
+        right = tmp_path / "short.mp4"
+        write_frames(right, N - 2)
+    elif case == "size":
+        right = tmp_path / "small.mp4"
+        write_frames(right, N, size=(320, 240))
+    elif case == "fps":
+        right = tmp_path / "slow.mp4"
+        write_frames(right, N, fps=15.0)
+    elif case == "rig_size":
+        left = tmp_path / "l.mp4"
+        right = tmp_path / "r.mp4"
+        write_frames(left, N, size=(320, 240))
+        write_frames(right, N, size=(320, 240))
+    if args is None:
+        args = ["process", str(left), str(right), "--rig", str(clip / "rig.yaml"), "--out", str(tmp_path / "o"), "--quiet"]
+    if case == "two_with_sbs":
+        args.append("--side-by-side")
+    elif case == "no_right":
+        args = ["process", str(left), "--out", str(tmp_path / "o"), "--quiet"]
+    elif case == "rig_missing":
+        args[args.index("--rig") + 1] = str(tmp_path / "none.yaml")
+    elif case == "out_is_file":
+        (tmp_path / "o").write_text("x")
+    elif case == "batch":
+        args += ["--batch", "0"]
+    rc, cap = run(args, capsys)
+    assert rc == 2, cap.err
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("grefit process: error:") and "Traceback" not in cap.err
+    if case != "out_is_file":
+        assert not (tmp_path / "o" / "angles.csv").exists()
+
+
+def test_side_by_side_and_mono(clip, tmp_path, use_labels, capsys):
+    import cv2 as _cv2
+
+    sbs = tmp_path / "sbs.mp4"
+    from grefit.video import VideoSink
+
+    capl, capr = _cv2.VideoCapture(str(clip / "left.mp4")), _cv2.VideoCapture(str(clip / "right.mp4"))
+    with VideoSink(sbs, 30.0, (1280, 480)) as sink:
+        while True:
+            okl, fl = capl.read()
+            okr, fr = capr.read()
+            if not (okl and okr):
+                break
+            sink.write(_cv2.cvtColor(np.hstack([fl, fr]), _cv2.COLOR_BGR2RGB))
+    out = tmp_path / "sbs_out"
+    rc, _ = run(["process", str(sbs), "--side-by-side", "--rig", str(clip / "rig.yaml"), "--out", str(out), "--quiet"],
+                capsys)
+    assert rc == 0 and len(read_csv(out / "angles.csv")) == N
+    use_labels()
+    out2 = tmp_path / "mono_out"
+    rc, _ = run(["process", str(clip / "left.mp4"), "--mono", "--rig", str(clip / "rig.yaml"), "--out", str(out2),
+                 "--quiet"], capsys)
+    assert rc == 0 and json.loads((out2 / "summary.json").read_text())["mode"] == "mono"
+
+
+def test_evaluate_json_keys_and_bad_input(tmp_path, capsys):
+    rc, cap = run(["evaluate", "--n", "6", "--detector", "oracle", "--json", "--quiet"], capsys)
+    assert rc == 0
+    s = json.loads(cap.out)
+    for k in ("fingertip_mean_mm", "fingertip_max_mm", "angle_mean_deg", "angle_max_deg", "psom_stage_mean_mm",
+              "psom_stage_max_mm", "detection_mean_px", "visible_fraction", "frames_per_second"):
+        assert k in s
+    assert s["n_postures"] == 6 and "with_hidden" in s
+    rc, cap = run(["evaluate", "--n", "0"], capsys)
+    assert rc == 2 and len(cap.err.strip().splitlines()) == 1
+    (tmp_path / "p.json").write_text("[{\"index_pip_flex\": 500}]")
+    rc, cap = run(["evaluate", "--postures", str(tmp_path / "p.json"), "--detector", "oracle"], capsys)
+    assert rc == 2 and "outside its limits" in cap.err

@@ -1,0 +1,166 @@
+"""grefit.pipeline, grefit.evaluation and grefit.stereo_video: rendered postures end to end, video checks."""
+
+import os
+
+import numpy as np
+import pytest
+
+from grefit.detect.common import Detections
+from grefit.evaluation import METRIC_KEYS, evaluate_postures, random_test_postures, render_pairs
+from grefit.hand import HandModel
+from grefit.pipeline import Pipeline, load_stereo_calibration, palm_centre_hand
+from grefit.rig import default_palm_pose, default_rig
+from grefit.stereo_video import StereoReader, VideoError, open_mono, open_stereo, probe
+from grefit.video import VideoSink
+
+HAND = HandModel()
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    rig, palm = default_rig(), default_palm_pose()
+    angles = random_test_postures(16, 21, HAND)
+    lefts, rights, labels = render_pairs(angles, rig, palm)
+    return rig, palm, angles, lefts, rights, labels
+
+
+def oracle(labels):
+    px = np.stack([l["pixels_left"] for l in labels]).astype(float)
+    vis = np.stack([l["visible"] for l in labels])
+    return Detections(px, vis.astype(float), np.ones(len(labels), bool))
+
+
+def test_pipeline_from_rendered_pixels(rendered):
+    rig, palm, angles, lefts, rights, labels = rendered
+    pipe = Pipeline(rig, palm)
+    res = pipe.process(np.arange(16), lefts, rights, detections=oracle(labels), warm=False)
+    vis = np.stack([l["visible"] & l["visible_right"] for l in labels])
+    gt = np.stack([l["fingertips_cam"] for l in labels])
+    err = 1000.0 * np.linalg.norm(res.tips_cam - gt, axis=2)
+    used = res.found & vis
+    assert used.sum() >= 0.6 * vis.sum()
+    assert np.median(err[used]) < 3.0
+    assert HAND.within_limits(res.angles_deg).all() and HAND.is_coupled(res.angles_deg).all()
+    assert np.all(res.confidence[~res.found] == 0) and np.all(res.confidence[res.found] > 0)
+    assert np.isnan(res.measured_cam[~res.found]).all()
+    t = pipe.times
+    assert t.frames == 16 and t.stereo > 0 and t.psom > 0
+
+
+def test_no_hand_frames_hold_the_posture(rendered):
+    rig, palm, angles, lefts, rights, labels = rendered
+    pipe = Pipeline(rig, palm)
+    det = oracle(labels[:4])
+    det.hand[1:3] = False
+    res = pipe.process(np.arange(4), lefts[:4], rights[:4], detections=det)
+    assert not res.found[1:3].any()
+    assert np.allclose(res.angles_deg[1], res.angles_deg[0]) and np.allclose(res.angles_deg[2], res.angles_deg[0])
+    assert not res.hand[1] and res.hand[3]
+
+
+def test_mono_pipeline(rendered):
+    rig, palm, angles, lefts, _, labels = rendered
+    pipe = Pipeline(rig, palm, mono=True)
+    res = pipe.process(np.arange(16), lefts, None, detections=oracle(labels), warm=False)
+    assert res.found.sum() > 0 and HAND.within_limits(res.angles_deg).all()
+
+
+def test_evaluate_summary_keys(rendered):
+    rig, palm, *_ = rendered
+    s = evaluate_postures(random_test_postures(8, 5, HAND), rig, palm, detector="oracle", batch=4)
+    for k in METRIC_KEYS:
+        assert k in s
+    assert s["n_postures"] == 8 and s["n_tips"] == 40
+    assert s["n_measured"] + s["n_missed"] == s["n_visible_tips"]
+    assert s["with_hidden"]["n_postures"] + s["all_visible"]["n_postures"] == 8
+    assert s["psom_stage_mean_mm"] < 0.3 and s["detection_mean_px"] == 0.0
+    assert 0 < s["visible_fraction"] <= 1 and s["frames_per_second"] > 0
+
+
+def test_calibration_file_and_palm_centre():
+    doc = load_stereo_calibration()
+    assert 0.0 <= doc["tip_depth_mix"] <= 1.0
+    c = palm_centre_hand(HAND)
+    assert 0.0 < c[1] < 0.1  # between the wrist and the knuckles
+
+
+# -- video reading ----------------------------------------------------------------
+
+def write_video(path, n, size=(64, 48), fps=30.0):
+    """Frames whose green channel counts the frame and whose left half is red."""
+    with VideoSink(path, fps, size) as sink:
+        for i in range(n):
+            f = np.zeros((size[1], size[0], 3), np.uint8)
+            f[:, :, 1] = (i * 20) % 256
+            f[:, : size[0] // 2, 0] = 200
+            sink.write(f)
+
+
+def collect(reader, batch=4):
+    out = list(reader.batches(batch))
+    reader.close()
+    return out
+
+
+def test_reader_pairs_and_batches(tmp_path):
+    write_video(tmp_path / "l.mp4", 10)
+    write_video(tmp_path / "r.mp4", 10)
+    batches = collect(open_stereo(tmp_path / "l.mp4", tmp_path / "r.mp4"))
+    assert [len(b[0]) for b in batches] == [4, 4, 2]
+    assert np.concatenate([b[0] for b in batches]).tolist() == list(range(10))
+    assert batches[0][1].shape == (4, 48, 64, 3) and batches[0][2].shape == (4, 48, 64, 3)
+    later = collect(open_stereo(tmp_path / "l.mp4", tmp_path / "r.mp4", start=7))
+    assert np.concatenate([b[0] for b in later]).tolist() == [7, 8, 9]
+    assert abs(later[0][1][0][:, :, 1].mean() - 140) < 8  # frame 7's green level
+    mono = collect(open_mono(tmp_path / "l.mp4"))
+    assert mono[0][2] is None and sum(len(b[0]) for b in mono) == 10
+
+
+def test_reader_side_by_side(tmp_path, monkeypatch):
+    write_video(tmp_path / "sbs.mp4", 5, size=(128, 48))
+    batches = collect(open_stereo(tmp_path / "sbs.mp4", side_by_side=True))
+    idx, lefts, rights = batches[0]
+    assert lefts.shape == (4, 48, 64, 3) and rights.shape == (4, 48, 64, 3)
+    assert lefts[..., 0].mean() > 150 and rights[..., 0].mean() < 50  # the red half is the left view
+    # OpenCV's writers round odd widths down, so fake the probe of an odd-width file
+    import grefit.stereo_video as sv
+
+    real = sv.probe
+    monkeypatch.setattr(sv, "probe", lambda p: sv.VideoInfo(str(p), 129, 48, 30.0, 5) if "odd" in str(p) else real(p))
+    with pytest.raises(VideoError, match="even width"):
+        sv.open_stereo(tmp_path / "odd.mp4", side_by_side=True)
+
+
+def test_reader_refuses_inconsistent_inputs(tmp_path):
+    write_video(tmp_path / "a.mp4", 10)
+    write_video(tmp_path / "short.mp4", 7)
+    write_video(tmp_path / "big.mp4", 10, size=(80, 48))
+    write_video(tmp_path / "fast.mp4", 10, fps=25.0)
+    with pytest.raises(VideoError, match="length"):
+        open_stereo(tmp_path / "a.mp4", tmp_path / "short.mp4")
+    with pytest.raises(VideoError, match="frame size"):
+        open_stereo(tmp_path / "a.mp4", tmp_path / "big.mp4")
+    with pytest.raises(VideoError, match="frame rate"):
+        open_stereo(tmp_path / "a.mp4", tmp_path / "fast.mp4")
+    with pytest.raises(VideoError, match="not found"):
+        probe(tmp_path / "missing.mp4")
+    (tmp_path / "junk.mp4").write_bytes(os.urandom(5000))
+    with pytest.raises(VideoError):
+        probe(tmp_path / "junk.mp4")
+    data = (tmp_path / "a.mp4").read_bytes()
+    (tmp_path / "cut.mp4").write_bytes(data[: len(data) // 2])
+    with pytest.raises(VideoError):
+        collect(open_stereo(tmp_path / "cut.mp4", tmp_path / "a.mp4"))
+
+
+def test_reader_reports_truncation_after_the_good_frames(tmp_path):
+    write_video(tmp_path / "a.mp4", 6)
+    info = probe(tmp_path / "a.mp4")
+    announced = type(info)(info.path, info.width, info.height, info.fps, 9)  # the container claims 9 frames
+    reader = StereoReader([info.path, info.path], announced)
+    got = []
+    with pytest.raises(VideoError, match="truncated"):
+        for idx, _, _ in reader.batches(4):
+            got.extend(idx.tolist())
+    reader.close()
+    assert got == list(range(6))
