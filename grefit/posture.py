@@ -43,7 +43,6 @@ covers the joint limits, and the angles are clipped to the limits afterwards
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,29 +97,6 @@ REJECT_RESIDUAL = {"tip": None, "observed": 2.0, "mono": 4.0}
 RESIDUAL_SIGMA_MM = 3.0
 #: reprojection residual (px) at which the mono confidence falls to exp(-1/2)
 RESIDUAL_SIGMA_PX = 3.0
-
-
-@contextmanager
-def _serial_search():
-    """Run psom's compiled search on this thread alone for the duration.
-
-    psom's numba engine parallelises over queries with OpenMP threads; for the
-    pipeline's small batches (5 digits x 32 frames) the fork-join costs ~30 ms
-    per call on a loaded 2-core machine against 0.3 ms serially (measured), and
-    the pipeline keeps the other core busy with decoding and the detector.
-    ``numba.set_num_threads`` applies to the calling thread and is restored.
-    """
-    try:
-        import numba
-    except ImportError:  # the numpy engine needs nothing
-        yield
-        return
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(old)
 
 
 def finger_joint_index(finger_index):
@@ -416,8 +392,7 @@ class HandPosture:
             if s0 is not None:
                 u0 = (s0[rows, fing] - self._lo[fing]) / self._span[fing]
                 start = np.where(np.isfinite(u0), u0, 0.5)
-            with _serial_search():
-                res = self.net.complete(q, P, s0=start, **(self.search_mono if mode == "mono" else self.search))
+            res = self.net.complete(q, P, s0=start, **(self.search_mono if mode == "mono" else self.search))
             u = np.clip(res.s, 0.0, 1.0)
             clipped = np.any(u != res.s, axis=1)
             free = self._lo[fing] + u * self._span[fing]
