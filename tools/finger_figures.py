@@ -76,13 +76,15 @@ def tables(rows, summary):
             cells.append("—" if r is None else f"{r['mean_error_mm']:.3g} / {r['nrms']:.3g}")
         label = method + (f" {local}³" if local else "") + (f" ({nodes[:4]})" if method.endswith("psom") else "")
         out.append(f"| {label} | " + " | ".join(cells) + " |")
-    out += ["", "**Table 8.1 beside ours (NRMS of θ, grid set; thesis in brackets)**", "",
+    out += ["", "**Table 8.1 beside ours: NRMS of θ on the grid set / without the stretched-finger fold "
+                "(θ3 < 5°); the thesis in brackets**", "",
             "| network | 3×3×3 | 4×4×4 | 5×5×5 |", "|---|---|---|---|"]
     for method in ("psom", "mlp-3-50-3", "mlp-3-100-3"):
         cells = []
         for n in (3, 4, 5):
             r = _row(rows, "grid", method, n)
-            cells.append(("—" if r is None else f"{r['nrms']:.3f}") + f" ({E.PAPER['nrms'][method][n]})")
+            ours = "—" if r is None else f"{r['nrms']:.3f} / {r['nrms_off_fold']:.3f}"
+            cells.append(f"{ours} ({E.PAPER['nrms'][method][n]})")
         out.append(f"| {method} | " + " | ".join(cells) + " |")
     out += ["", "**Time per query (µs, batch of 500 random targets) against n**", "",
             "| method | " + " | ".join(f"n={n}" for n in ns) + " |", "|---|" + "---|" * len(ns)]

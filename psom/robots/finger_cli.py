@@ -79,9 +79,10 @@ def _single(args):
     test = args.test or "grid"
     row = E.evaluate_psom(args.n, args.nodes, args.local, test, args.points, args.seed)
     theta, pistons = row.pop("_theta"), row.pop("_pistons")
-    paper = {"mean_error_mm": E.PAPER["mean_error_mm"], "relative_error_percent": E.PAPER["relative_error_percent"],
-             "workspace_mm": E.PAPER["workspace_mm"], "nrms_table_8_1": E.PAPER["nrms"]["psom"].get(args.n)}
-    row["paper_3x3x3"] = paper
+    paper = {"mean_error_mm_3x3x3": E.PAPER["mean_error_mm"],
+             "relative_error_percent_3x3x3": E.PAPER["relative_error_percent"],
+             "workspace_mm": E.PAPER["workspace_mm"], "nrms_table_8_1_psom": E.PAPER["nrms"]["psom"].get(args.n)}
+    row["paper"] = paper
     if args.figure:
         from . import finger as F
         from .finger_plots import plot_backtransform
@@ -100,7 +101,7 @@ def _single(args):
     print(f"{args.n}x{args.n}x{args.n} {args.nodes} {kind}: {row['test_points']} {test} test positions")
     print(f"  mean Cartesian error {row['mean_error_mm']:.3f} mm = {row['relative_error_percent']:.3f} % of the "
           f"{row['workspace_mm']:.1f} mm workspace (max {row['max_error_mm']:.3f} mm)")
-    print(f"  NRMS of theta {row['nrms']:.4f}, mean angle error {row['mean_angle_error_deg']:.3f} deg "
+    print(f"  NRMS of theta {row['nrms']:.4f} ({row['nrms_off_fold']:.4f} off the stretched-finger fold), mean angle error {row['mean_angle_error_deg']:.3f} deg "
           f"({row['singular_points']} near-singular targets judged in Cartesian space only)")
     print(f"  {row['us_per_query']:.1f} us per query (batch), {100 * row['converged_fraction']:.1f} % converged")
     mw = row["multiway"]
@@ -108,8 +109,9 @@ def _single(args):
     for key, label in (("forward_theta_to_r", "theta -> r"), ("forward_theta_to_c", "theta -> c"),
                        ("inverse_r_to_c", "r -> c"), ("pistons_c_to_r", "c -> r")):
         print(f"    {label:11s} {mw[key]['mean_error_mm']:.4f} / {mw[key]['max_error_mm']:.4f} mm")
-    print(f"  paper (TUM finger, 3x3x3 PSOM): {paper['mean_error_mm']} mm = {paper['relative_error_percent']} % "
-          f"of {paper['workspace_mm']:.0f} mm" + (f"; Table 8.1 NRMS {paper['nrms_table_8_1']}" if paper["nrms_table_8_1"] else ""))
+    t81 = paper["nrms_table_8_1_psom"]
+    print(f"  paper (TUM finger): 3x3x3 PSOM {paper['mean_error_mm_3x3x3']} mm = {paper['relative_error_percent_3x3x3']} % "
+          f"of {paper['workspace_mm']:.0f} mm" + (f"; Table 8.1 PSOM NRMS at n={args.n}: {t81}" if t81 else ""))
     if args.figure:
         print(f"  figure: {args.figure}")
     return 0

@@ -20,6 +20,12 @@ A method gets the fingertip targets ``r`` and returns joint angles.  Metrics:
   points and the three joints;
 - ``us_per_query``: wall time of the whole batch per query, microseconds.
 
+- ``nrms_off_fold``: the same NRMS without the targets within
+  :data:`FOLD_DEG` of the stretched distal pair (``theta_3 < 5 deg``): the
+  workspace's outer shell is a fold of the kinematics (the 2x2 planar
+  Jacobian loses rank at ``theta_3 = 0``), where a small Cartesian error
+  means a large ``theta_3`` error; the grid set has a whole face there.
+
 The joint-space metrics (``nrms``, ``mean_angle_error_deg``) leave out the
 ``singular_points``: targets closer than :data:`SINGULAR_LEVER_MM` to the
 gyration axis, where the gyration angle is undefined (the fully adducted pose)
@@ -36,13 +42,14 @@ import numpy as np
 from . import finger as F
 
 __all__ = [
-    "TESTS", "SINGULAR_LEVER_MM", "PAPER", "INVERSE_P", "FORWARD_P", "PISTON_P",
+    "TESTS", "SINGULAR_LEVER_MM", "FOLD_DEG", "PAPER", "INVERSE_P", "FORWARD_P", "PISTON_P",
     "test_joints", "metrics", "psom_inverse", "evaluate_psom", "multiway", "compare", "LOCAL_WINDOWS",
 ]
 
 TESTS = ("grid", "random")
 LOCAL_WINDOWS = (2, 3, 4)
 SINGULAR_LEVER_MM = 2.0
+FOLD_DEG = 5.0
 
 #: Completion weights over (theta, c, r): inverse r -> (theta, c), forward theta -> (c, r), pistons c -> (theta, r).
 INVERSE_P = np.r_[np.zeros(6), np.ones(3)]
@@ -83,6 +90,9 @@ def metrics(theta_pred, theta_true, seconds=None):
     ok = F.lever_arm(r_true) >= SINGULAR_LEVER_MM
     d = theta_pred[ok] - theta_true[ok]
     dev = theta_true[ok] - theta_true[ok].mean(axis=0)
+    off = ok & (theta_true[:, 2] >= FOLD_DEG)
+    d_off = theta_pred[off] - theta_true[off]
+    dev_off = theta_true[off] - theta_true[off].mean(axis=0)
     ws = F.workspace_length()
     return {
         "test_points": int(len(theta_true)),
@@ -93,6 +103,7 @@ def metrics(theta_pred, theta_true, seconds=None):
         "max_relative_error_percent": float(100.0 * err.max() / ws),
         "nrms": float(np.sqrt(np.sum(d ** 2) / np.sum(dev ** 2))),
         "mean_angle_error_deg": float(np.abs(d).mean()),
+        "nrms_off_fold": float(np.sqrt(np.sum(d_off ** 2) / np.sum(dev_off ** 2))),
         "us_per_query": None if seconds is None else float(1e6 * seconds / len(theta_true)),
         "singular_points": int((~ok).sum()),
     }

@@ -24,7 +24,7 @@ def test_n3_json_fields(capsys):
     assert out["relative_error_percent"] == pytest.approx(100 * out["mean_error_mm"] / out["workspace_mm"])
     assert 0 < out["mean_error_mm"] < out["max_error_mm"]
     assert set(out["multiway"]) >= {"forward_theta_to_r", "inverse_r_to_theta", "inverse_r_to_c", "pistons_c_to_r"}
-    assert out["paper_3x3x3"]["mean_error_mm"] == 1.6
+    assert out["paper"]["mean_error_mm_3x3x3"] == 1.6 and out["paper"]["nrms_table_8_1_psom"] == 0.062
 
 
 def test_local_random_json_and_figure(capsys, tmp_path):
