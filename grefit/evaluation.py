@@ -218,4 +218,5 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
     out = summarize(cmp, psom_err, seconds, len(angles))
     out["detector"] = det_name
     out["mode"] = "mono" if mono else "stereo"
+    out["refine"] = pipe.refine
     return out

@@ -20,7 +20,7 @@ anything with ``detect(images) -> Detections`` (:mod:`grefit.detect`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,12 @@ DETECTORS = ("cnn", "llm")
 
 #: the calibrated stereo measurement model (tools/calibrate_tip_depth.py)
 STEREO_CALIBRATION_PATH = Path(__file__).resolve().parent.parent / "data" / "stereo_calibration.json"
+
+#: least normalised correlation between the image and the rendered estimate around a
+#: refined fingertip (17 x 17 grey patches).  Measured on 160 rendered postures:
+#: refined tips with a correlation below 0.5 were 7.3 mm off on average, 0.5-0.8
+#: 1.8 mm, 0.8-0.9 0.85 mm, above 0.9 0.9 mm
+REFINE_MIN_APPEARANCE = 0.8
 
 #: least detector confidence for a tip to count as found
 MIN_DETECTION_CONFIDENCE = 0.5
@@ -126,11 +132,12 @@ class StageTimes:
     detect: float = 0.0
     stereo: float = 0.0
     psom: float = 0.0
+    refine: float = 0.0
     frames: int = 0
-    extra: dict = field(default_factory=dict)
 
     def as_dict(self):
-        return {"detect_s": self.detect, "stereo_s": self.stereo, "psom_s": self.psom, "frames": self.frames}
+        return {"detect_s": self.detect, "stereo_s": self.stereo, "psom_s": self.psom, "refine_s": self.refine,
+                "frames": self.frames}
 
 
 class Pipeline:
@@ -154,10 +161,14 @@ class Pipeline:
     tip_depth_mix : float, optional
         The stereo measurement model's ``k`` (:mod:`grefit.posture`); default
         from ``data/stereo_calibration.json``.
+    refine : int
+        Rounds of analysis-by-synthesis refinement of the stereo fingertips
+        (0: none; each round renders the estimate in both views, about 10 ms
+        per frame on 2 cores).  See :meth:`_refine`.
     """
 
     def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None,
-                 tip_depth_mix=None):
+                 tip_depth_mix=None, refine=0):
         from .hand import HandModel
 
         self.rig = rig
@@ -181,6 +192,61 @@ class Pipeline:
         centre = to_camera(palm_centre_hand(self.hand)[None, :], palm_pose)
         self.palm_centre_px = np.asarray(rig.project(centre, "left"), dtype=float)[0]
         self.times = StageTimes()
+        self.refine = int(refine)
+        if self.refine < 0:
+            raise ValueError(f"refine must be >= 0, got {refine!r}")
+        self._renderer = None
+
+    def _refine(self, lefts, m, xy, first, found):
+        """Analysis by synthesis: correct each tip's disparity by the bias the same measurement shows on
+        the hand model rendered at the current estimate, ``refine`` times.
+
+        The template disparity of a fingertip mixes its shaded surface and its
+        outline (see :mod:`grefit.posture`); rendering the estimated posture in
+        both views and measuring it at the model's own tip pixels shows that
+        mix for this very configuration: ``bias = d_synthetic - d_model_tip``.
+        The measured disparity less the bias is the tip's disparity.  A tip
+        whose rendered neighbourhood does not look like the image (normalised
+        correlation of the left patches below :data:`REFINE_MIN_APPEARANCE`)
+        was measured on a wrong posture or a false match: not found.  A tip
+        whose rendered counterpart cannot be measured keeps the first estimate.
+
+        Returns hand-frame fingertips (B, 5, 3), the mask of usable ones, and
+        the same points in the left camera frame.
+        """
+        from .render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(*self.rig.image_size)
+        B = xy.shape[0]
+        angles = first.angles_deg.copy()
+        points = np.full((B, 5, 3), np.nan)
+        ok = found.copy()
+        fallback = np.zeros_like(ok)
+        for it in range(self.refine):
+            views = [[self._renderer.render(a, self.rig, v, self.palm_pose).rgb for a in angles] for v in ("left", "right")]
+            Ls, Rs = np.stack(views[0]), np.stack(views[1])
+            model_cam = to_camera(self.posture.fingertips(angles), self.palm_pose)
+            px_model = self.rig.project(model_cam.reshape(-1, 3), "left").reshape(B, 5, 2)
+            ms = self.stereo.measure(Ls, Rs, px_model, valid=ok)
+            if it == 0:
+                # the model's own tip cannot be matched either: keep the first estimate for it
+                fallback = ok & ~ms.ok
+            bias = ms.disparity - self.stereo.disparity_of(model_cam.reshape(-1, 3)).reshape(B, 5)
+            ok = ok & ms.ok
+            d = m.disparity - bias
+            points = np.full((B, 5, 3), np.nan)
+            points[ok] = self.stereo.triangulate(m.rectified_px[ok], d[ok])
+            step = self.posture.solve(to_hand(points, self.palm_pose), found=ok, prev_angles=angles)
+            ok = ok & step.found
+            angles = step.angles_deg
+        if np.any(ok):
+            ok &= _patch_similarity(lefts, Ls, xy, px_model, ok) >= REFINE_MIN_APPEARANCE
+        points[~ok] = np.nan
+        first_cam = to_camera(first.tips_hand, self.palm_pose)
+        points[fallback] = first_cam[fallback]
+        ok |= fallback
+        return to_hand(points, self.palm_pose), ok, points
 
     def reset(self):
         """Forget the frame-to-frame state (warm starts, held angles)."""
@@ -231,21 +297,54 @@ class Pipeline:
             found = det_ok & m.ok
             meas = to_hand(m.points_cam, self.palm_pose)
             st_conf = m.confidence
+        mode = "mono" if self.mono else "observed"
+        t_ref = 0.0
+        if self.refine and not self.mono:
+            # a first estimate, then analysis by synthesis: corrected 3-D fingertips in tip mode
+            s0, prev = (self.tracker.last_s, self.tracker.last_angles) if warm else (None, None)
+            first = self.posture.solve_observed(meas, s0=s0, found=found, prev_angles=prev)
+            tr = time.perf_counter()
+            meas, found, points = self._refine(lefts, m, xy, first, found & first.found)
+            t_ref = time.perf_counter() - tr
+            mode = "tip"
         if warm:
-            res = self.tracker.update(meas, found)
+            res = self.tracker.update(meas, found, mode=mode)
         else:
-            solve = self.posture.solve_mono if self.mono else self.posture.solve_observed
+            solve = {"mono": self.posture.solve_mono, "observed": self.posture.solve_observed,
+                     "tip": self.posture.solve}[mode]
             res = solve(meas, found=found)
         t3 = time.perf_counter()
         found = res.found  # less the measurements the PSOMs rejected as false matches
         tips_cam = to_camera(res.tips_hand, self.palm_pose)
         if self.mono:
             measured = np.where(found[..., None], tips_cam, np.nan)
+        elif self.refine:
+            measured = np.where(found[..., None], points, np.nan)
         else:
             measured = np.where(found[..., None], m.points_cam, np.nan)
         conf = np.where(found, det_conf * st_conf * res.confidence, 0.0)
         self.times.detect += t1 - t0
         self.times.stereo += t2 - t1
-        self.times.psom += t3 - t2
+        self.times.psom += t3 - t2 - t_ref
+        self.times.refine += t_ref
         self.times.frames += B
         return FrameResults(frames, res.angles_deg, tips_cam, conf, found, hand_seen, measured, xy, res.residual)
+
+
+def _patch_similarity(images, synth, px, px_synth, mask, half=8):
+    """Normalised correlation (B, 5) of grey patches of ``images`` at ``px`` and ``synth`` at ``px_synth``."""
+    B = images.shape[0]
+    out = np.full((B, 5), -1.0)
+    H, W = images.shape[1:3]
+    luma = np.array([0.299, 0.587, 0.114])
+    for b, f in zip(*np.nonzero(mask)):
+        u, v = np.round(px[b, f]).astype(int)
+        us, vs = np.round(px_synth[b, f]).astype(int)
+        if not (half <= u < W - half and half <= v < H - half and half <= us < W - half and half <= vs < H - half):
+            continue
+        a = images[b, v - half:v + half + 1, u - half:u + half + 1] @ luma
+        c = synth[b, vs - half:vs + half + 1, us - half:us + half + 1] @ luma
+        a, c = a - a.mean(), c - c.mean()
+        den = np.sqrt((a * a).sum() * (c * c).sum())
+        out[b, f] = float((a * c).sum() / den) if den > 0 else -1.0
+    return out

@@ -91,7 +91,7 @@ SEARCH_MONO = {"max_iter": 20, "tol": 1e-5, "max_restarts": 6, "restart_cost": 1
 #: used (the digit holds its last angles), per input kind: millimetres for 3-D
 #: input, pixels for mono.  Measured on renders: stereo tips with residuals
 #: over 2 mm were wrong by 7-16 mm on average, those below by 1.7 mm.
-REJECT_RESIDUAL = {"tip": None, "observed": 2.0, "mono": 4.0}
+REJECT_RESIDUAL = {"tip": 2.0, "observed": 2.0, "mono": 4.0}
 
 #: residual (mm) at which the posture confidence of a digit falls to exp(-1/2)
 RESIDUAL_SIGMA_MM = 3.0
@@ -478,13 +478,15 @@ class PostureTracker:
         s = np.asarray(state["last_s"], dtype=float)
         self.last_s = None if np.all(np.isnan(s)) else s.copy()
 
-    def update(self, measurements, found):
+    def update(self, measurements, found, mode=None):
         """Solve a batch of consecutive frames.
 
         Parameters
         ----------
         measurements : (B, 5, 3) metres hand frame, or (B, 5, 2) pixels in mono mode
         found : (B, 5) bool
+        mode : str, optional
+            What the measurements are, for this batch (default: the tracker's mode).
 
         Returns
         -------
@@ -492,7 +494,7 @@ class PostureTracker:
         """
         found = np.asarray(found, dtype=bool)
         solve = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
-                 "mono": self.posture.solve_mono}[self.mode]
+                 "mono": self.posture.solve_mono}[mode or self.mode]
         res = solve(measurements, s0=self.last_s, found=found, prev_angles=self.last_angles)
         # a digit not found (or rejected) in a frame holds the angles of its latest earlier frame
         found = res.found

@@ -26,6 +26,7 @@ def add_arguments(p):
     p.add_argument("--detector", choices=("cnn", "llm", "oracle"), default="cnn",
                    help="fingertip detector; oracle = the renderer's true tip pixels (default cnn)")
     p.add_argument("--mono", action="store_true", help="mono mode (random postures then follow the tendon coupling)")
+    p.add_argument("--refine", type=int, default=0, metavar="N", help="analysis-by-synthesis rounds (default 0)")
     p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="render background")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -38,7 +39,8 @@ def _fmt(v, unit=""):
 def format_summary(s):
     """A short human-readable table of an evaluation summary."""
     lines = [
-        f"postures {s['n_postures']} ({s['mode']}, detector {s['detector']}), tips visible in both views "
+        f"postures {s['n_postures']} ({s['mode']}{', refine ' + str(s['refine']) if s.get('refine') else ''}, "
+        f"detector {s['detector']}), tips visible in both views "
         f"{s['n_visible_tips']}/{s['n_tips']} ({_fmt(s['visible_fraction'])}), measured {s['n_measured']}, missed {s['n_missed']}",
         f"fingertip error   mean {_fmt(s['fingertip_mean_mm'], ' mm')}   max {_fmt(s['fingertip_max_mm'], ' mm')}",
         f"angle error       mean {_fmt(s['angle_mean_deg'], ' deg')}   max {_fmt(s['angle_max_deg'], ' deg')}",
@@ -62,6 +64,10 @@ def run(args):
 
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
     hand = HandModel()
+    if args.refine < 0:
+        raise UsageError(f"--refine must not be negative, got {args.refine}")
+    if args.refine and args.mono:
+        raise UsageError("--refine refines stereo measurements; it does not apply with --mono")
     if args.postures:
         angles = load_postures_json(args.postures, hand)
     else:
@@ -71,7 +77,8 @@ def run(args):
     style = RenderStyle(background=args.background, seed=args.seed)
     try:
         summary = evaluate_postures(np.asarray(angles), rig, palm, detector=args.detector, mono=args.mono,
-                                    style=style, progress=not args.quiet, hand=hand)
+                                    style=style, progress=not args.quiet, hand=hand,
+                                    pipeline_options={"refine": args.refine})
     except FileNotFoundError as e:
         raise UsageError(f"detector: {e}") from None
     except RenderError as e:

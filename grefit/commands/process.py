@@ -49,6 +49,9 @@ def add_arguments(p):
     p.add_argument("--mono", action="store_true", help="left view only: 2-D fingertips under the tendon coupling")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs (and discard a foreign partial run)")
     p.add_argument("--detector", choices=("cnn", "llm"), default="cnn", help="fingertip detector (default cnn)")
+    p.add_argument("--refine", type=int, default=0, metavar="N",
+                   help="rounds of analysis-by-synthesis refinement of the stereo fingertips (default 0; each "
+                        "renders the estimate in both views: more accurate, several times slower)")
     p.add_argument("--batch", type=int, default=32, metavar="N", help="frames per batch (default 32)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -77,6 +80,10 @@ def prepare(args):
 
     if args.batch < 1:
         raise UsageError(f"--batch must be positive, got {args.batch}")
+    if args.refine < 0:
+        raise UsageError(f"--refine must not be negative, got {args.refine}")
+    if args.refine and args.mono:
+        raise UsageError("--refine refines stereo measurements; it does not apply with --mono")
     if args.side_by_side and args.right:
         raise UsageError("--side-by-side takes one video file, not two")
     if not args.side_by_side and not args.right and not args.mono:
@@ -109,6 +116,7 @@ def prepare(args):
         "detector": args.detector,
         "rig": _rig_key(rig, palm),
         "batch": int(args.batch),
+        "refine": int(args.refine),
     }
     return rig, palm, reader, out, outputs, key
 
@@ -158,8 +166,9 @@ class Checkpoint:
                 break  # a gap: keep the contiguous prefix only
             parts.append({k: d[k] for k in self.FIELDS})
             state = {"last_angles": d["last_angles"], "last_s": d["last_s"]}
-            for k in ("decode_s", "detect_s", "stereo_s", "psom_s"):
-                times[k] = times.get(k, 0.0) + float(d[k])
+            for k in ("decode_s", "detect_s", "stereo_s", "psom_s", "refine_s"):
+                if k in d:
+                    times[k] = times.get(k, 0.0) + float(d[k])
             expect = int(d["frames"][-1]) + 1
         if not parts:
             return None, None, times
@@ -252,13 +261,14 @@ def build_summary(args, key, rows, times, reader, hand):
     n = len(frames)
     no_hand = frames[~rows["hand"]].astype(int).tolist()
     found = rows["found"]
-    work = sum(times.get(k, 0.0) for k in ("detect_s", "stereo_s", "psom_s"))
+    work = sum(times.get(k, 0.0) for k in ("detect_s", "stereo_s", "psom_s", "refine_s"))
     return {
         "format": "grefit-process-1",
         "inputs": [k["path"] for k in key["inputs"]],
         "side_by_side": key["side_by_side"],
         "mode": "mono" if key["mono"] else "stereo",
         "detector": key["detector"],
+        "refine": key["refine"],
         "n_frames": int(n),
         "video_fps": reader.fps,
         "frames_without_hand": no_hand,
@@ -285,6 +295,13 @@ def run(args):
         detector = load_detector(args.detector)
     except (FileNotFoundError, ValueError, ImportError) as e:
         raise UsageError(f"detector: {e}") from None
+    if args.refine or args.render:
+        from ..render import RenderError, gl_context
+
+        try:
+            gl_context()
+        except RenderError as e:
+            raise UsageError(str(e)) from None
     out.mkdir(parents=True, exist_ok=True)
     ckpt = Checkpoint(out, key)
     if ckpt.exists() and not ckpt.matches():
@@ -294,7 +311,7 @@ def run(args):
     resumed, state, times = ckpt.load() if ckpt.exists() else (None, None, {})
     ckpt.start()
     hand = HandModel()
-    pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono)
+    pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono, refine=args.refine)
     if state is not None:
         pipe.tracker.set_state(state)
     start = 0 if resumed is None else int(resumed["frames"][-1]) + 1
@@ -304,7 +321,7 @@ def run(args):
     reader.close()
     reader = _reopen(args, start)
     pending = {k: [] for k in Checkpoint.FIELDS}
-    chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0}
+    chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0, "refine_s": 0.0}
     last_decode = 0.0
 
     def flush():
@@ -332,11 +349,12 @@ def run(args):
     try:
         for idx, lefts, rights in reader.batches(args.batch):
             t = pipe.times
-            before = (t.detect, t.stereo, t.psom)
+            before = (t.detect, t.stereo, t.psom, t.refine)
             res = pipe.process(idx, lefts, None if args.mono else rights)
             chunk_times["detect_s"] += t.detect - before[0]
             chunk_times["stereo_s"] += t.stereo - before[1]
             chunk_times["psom_s"] += t.psom - before[2]
+            chunk_times["refine_s"] += t.refine - before[3]
             for k in Checkpoint.FIELDS:
                 pending[k].append(getattr(res, k))
             if sum(len(f) for f in pending["frames"]) >= per_chunk:
