@@ -43,6 +43,10 @@ STEREO_CALIBRATION_PATH = Path(__file__).resolve().parent.parent / "data" / "ste
 #: 1.8 mm, 0.8-0.9 0.85 mm, above 0.9 0.9 mm
 REFINE_MIN_APPEARANCE = 0.8
 
+#: largest deviation (pixels) of a refinement's synthetic bias from the calibrated
+#: measurement model's bias before the synthetic match counts as a false match
+REFINE_MAX_BIAS_DEVIATION = 1.5
+
 #: least detector confidence for a tip to count as found
 MIN_DETECTION_CONFIDENCE = 0.5
 
@@ -230,10 +234,20 @@ class Pipeline:
             px_model = self.rig.project(model_cam.reshape(-1, 3), "left").reshape(B, 5, 2)
             ms = self.stereo.measure(Ls, Rs, px_model, valid=ok)
             if it == 0:
-                # the model's own tip cannot be matched either: keep the first estimate for it
+                # the model's own tip cannot be matched either: keep the first estimate for it,
+                # if the rendered first estimate looks like the image there
                 fallback = ok & ~ms.ok
-            bias = ms.disparity - self.stereo.disparity_of(model_cam.reshape(-1, 3)).reshape(B, 5)
-            ok = ok & ms.ok
+                if np.any(fallback):
+                    fallback &= _patch_similarity(lefts, Ls, xy, px_model, fallback) >= REFINE_MIN_APPEARANCE
+            d_tip = self.stereo.disparity_of(model_cam.reshape(-1, 3)).reshape(B, 5)
+            bias = ms.disparity - d_tip
+            # the calibrated measurement model predicts the bias; a synthetic match far from it is
+            # itself a false match: keep the first estimate there
+            implausible = ok & ms.ok & (np.abs(bias - self._model_bias(angles, d_tip)) > REFINE_MAX_BIAS_DEVIATION)
+            if it == 0:
+                fallback |= implausible & (_patch_similarity(lefts, Ls, xy, px_model, implausible)
+                                           >= REFINE_MIN_APPEARANCE)
+            ok = ok & ms.ok & ~implausible
             d = m.disparity - bias
             points = np.full((B, 5, 3), np.nan)
             points[ok] = self.stereo.triangulate(m.rectified_px[ok], d[ok])
@@ -247,6 +261,17 @@ class Pipeline:
         points[fallback] = first_cam[fallback]
         ok |= fallback
         return to_hand(points, self.palm_pose), ok, points
+
+    def _model_bias(self, angles, d_tip):
+        """The measurement model's bias ``k (d_centre - d_tip)`` (B, 5) of the model at ``angles``."""
+        hp = self.posture
+        B = angles.shape[0]
+        out = np.zeros((B, 5))
+        tips = hp.fingertips(angles)
+        for f in range(5):
+            obs = hp.observed_point(f, angles[:, 4 * f:4 * f + 3], tips[:, f])
+            out[:, f] = self.stereo.disparity_of(to_camera(obs, self.palm_pose)) - d_tip[:, f]
+        return out
 
     def reset(self):
         """Forget the frame-to-frame state (warm starts, held angles)."""

@@ -279,15 +279,22 @@ class HandPosture:
         tip_mm = 1000.0 * np.asarray(self.hand.finger_tip(self.fingers[f], ang), dtype=float)
         cols = [tip_mm, ang]
         if self.placed:
-            cols.append(1000.0 * self._observed(f, free, tip_mm / 1000.0))
+            cols.append(1000.0 * self.observed_point(f, free, tip_mm / 1000.0))
             cols.append(self._pixels(tip_mm / 1000.0))
             lim = _free_limits(self.limits, f)
             frac = (free - lim[:, 0]) / (lim[:, 1] - lim[:, 0])
             cols.append(100.0 * (frac[:, 2:3] - frac[:, 1:2]))
         return np.concatenate(cols, axis=1)
 
-    def _observed(self, f, free, tips_hand_m):
-        """The stereo-observed point (N, 3) metres, hand frame, of digit f's fingertips."""
+    def observed_point(self, f, free, tips_hand_m):
+        """The stereo-observed point (N, 3), metres, hand frame, of digit ``f``.
+
+        Parameters
+        ----------
+        f : int, digit index
+        free : (N, 3) the digit's three free joints, degrees
+        tips_hand_m : (N, 3) the digit's fingertips at those angles, metres, hand frame
+        """
         R = np.asarray(self.palm_pose.R, dtype=float)
         t = np.asarray(self.palm_pose.t, dtype=float).reshape(3)
         frames = np.asarray(self.hand.forward(self._full(f, free)), dtype=float)
@@ -412,7 +419,7 @@ class HandPosture:
             if mode == "mono":
                 residual[rows, f] = np.linalg.norm(self._pixels(tips[rows, f]) - meas[rows, f], axis=1)
             elif mode == "observed":
-                obs = self._observed(f, free_all[rows, f], tips[rows, f])
+                obs = self.observed_point(f, free_all[rows, f], tips[rows, f])
                 residual[rows, f] = np.linalg.norm(1000.0 * obs - meas[rows, f], axis=1)
             else:
                 residual[rows, f] = np.linalg.norm(1000.0 * tips[rows, f] - meas[rows, f], axis=1)

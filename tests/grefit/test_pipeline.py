@@ -48,18 +48,19 @@ def test_pipeline_from_rendered_pixels(rendered):
 
 
 def test_refinement_by_synthesis_improves_the_tips(rendered):
-    rig, palm, angles, lefts, rights, labels = rendered
+    rig, palm = rendered[:2]
+    lefts, rights, labels = render_pairs(random_test_postures(30, 22, HAND), rig, palm)
     det = oracle(labels)
     vis = np.stack([l["visible"] & l["visible_right"] for l in labels])
     gt = np.stack([l["fingertips_cam"] for l in labels])
     errs = {}
     for r in (0, 1):
-        res = Pipeline(rig, palm, refine=r).process(np.arange(16), lefts, rights, detections=det, warm=False)
+        res = Pipeline(rig, palm, refine=r).process(np.arange(30), lefts, rights, detections=det, warm=False)
         used = res.found & vis
         assert used.sum() >= 0.5 * vis.sum()
-        errs[r] = np.median(1000.0 * np.linalg.norm(res.tips_cam - gt, axis=2)[used])
+        errs[r] = np.mean(1000.0 * np.linalg.norm(res.tips_cam - gt, axis=2)[used])
         assert HAND.within_limits(res.angles_deg).all()
-    assert errs[1] < errs[0]
+    assert errs[1] < 0.8 * errs[0]
 
 
 def test_no_hand_frames_hold_the_posture(rendered):

@@ -75,7 +75,7 @@ def test_observed_point_embedding(hand, placed):
     """Stereo-observed points (k = 0.4) map back to the postures that produced them."""
     angles = random_test_postures(200, 3, hand)
     tips = hand.fingertips(angles)
-    obs = np.stack([placed._observed(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    obs = np.stack([placed.observed_point(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
     # the observed point lies on the tip's line of sight, between the depths of the tip and its cap's centre
     pose = default_palm_pose()
     t_c, o_c = pose.apply(tips), pose.apply(obs)
@@ -93,7 +93,7 @@ def test_observed_point_embedding(hand, placed):
     assert err.mean() < 0.3 and np.all(res.residual[res.found] < 2.0)
     # with k = 0 the observed point is the fingertip itself
     hp0 = HandPosture(hand, rig=default_rig(), palm_pose=pose, tip_depth_mix=0.0)
-    obs0 = np.stack([hp0._observed(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    obs0 = np.stack([hp0.observed_point(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
     assert np.allclose(obs0, tips)
 
 
@@ -114,7 +114,7 @@ def test_mono_pixels_under_the_tendon_coupling(hand, placed):
 def test_unreachable_measurement_is_rejected_and_held(hand, placed):
     angles = random_test_postures(3, 6, hand)
     tips = hand.fingertips(angles)
-    obs = np.stack([placed._observed(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    obs = np.stack([placed.observed_point(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
     obs[1, 2] += [0.0, 0.0, 0.08]  # 8 cm off the middle finger's workspace
     prev = hand.couple(np.full(20, 10.0))
     res = placed.solve_observed(obs, prev_angles=prev)
@@ -126,7 +126,7 @@ def test_unreachable_measurement_is_rejected_and_held(hand, placed):
 def test_tracker_warm_start_and_held_digits(hand, placed):
     angles = random_test_postures(6, 8, hand)
     tips = hand.fingertips(angles)
-    obs = np.stack([placed._observed(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    obs = np.stack([placed.observed_point(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
     found = np.ones((6, 5), bool)
     found[2:5, 3] = False  # the ring fingertip is lost for three frames
     obs[~found] = np.nan
