@@ -28,8 +28,8 @@ import numpy as np
 from .posture import HandPosture, PostureTracker
 from .stereo import TipStereo, depth_range_for, to_camera, to_hand
 
-__all__ = ["Pipeline", "FrameResults", "load_detector", "load_stereo_calibration", "DETECTORS", "palm_centre_hand",
-           "STEREO_CALIBRATION_PATH"]
+__all__ = ["Pipeline", "FrameResults", "LabelsDetector", "load_detector", "load_stereo_calibration", "DETECTORS",
+           "palm_centre_hand", "STEREO_CALIBRATION_PATH"]
 
 #: detector names accepted by :func:`load_detector`
 DETECTORS = ("cnn", "llm")
@@ -70,6 +70,44 @@ def load_detector(name="cnn", path=None):
 
         return LLMDetector.load(path)
     raise ValueError(f"unknown detector {name!r}; choose one of {', '.join(DETECTORS)}")
+
+
+class LabelsDetector:
+    """The true fingertip pixels of a ``grefit synth`` labels.json, in frame order.
+
+    Not a detector: it stands in for one to measure the stereo and PSOM
+    stages alone (``grefit process --labels``, ``grefit demo --detector oracle``,
+    benchmarks).  Tips not visible in the left view get confidence 0.
+
+    Parameters
+    ----------
+    path : labels.json of ``grefit synth``
+    start : int
+        Frame number of the first image it will be given.
+    """
+
+    def __init__(self, path, start=0):
+        import json
+
+        from .detect.common import Detections
+
+        self._detections = Detections
+        try:
+            doc = json.loads(Path(path).read_text())
+            frames = doc["frames"]
+            self.xy = np.array([f["pixels_left"] for f in frames], dtype=float).reshape(-1, 5, 2)
+            self.visible = np.array([f["visible"] for f in frames], dtype=bool).reshape(-1, 5)
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{path}: not a grefit synth labels file ({type(e).__name__}: {e})") from None
+        self.i = int(start)
+
+    def detect(self, images):
+        b = np.asarray(images).reshape(-1, *np.shape(images)[-3:]).shape[0]
+        idx = np.arange(self.i, self.i + b)
+        self.i += b
+        if idx[-1] >= len(self.xy):
+            raise ValueError(f"the labels hold {len(self.xy)} frames, the video has more")
+        return self._detections(self.xy[idx], self.visible[idx].astype(float), np.ones(b, bool))
 
 
 def load_stereo_calibration(path=None):

@@ -32,25 +32,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 
-class LabelDetector:
-    """The clip's ground-truth tip pixels, in frame order (costs nothing)."""
-
-    def __init__(self, labels_path):
-        from grefit.detect.common import Detections
-
-        self._D = Detections
-        doc = json.loads(Path(labels_path).read_text())
-        self.xy = np.array([f["pixels_left"] for f in doc["frames"]], float)
-        self.vis = np.array([f["visible"] for f in doc["frames"]], bool)
-        self.i = 0
-
-    def detect(self, images):
-        b = len(images)
-        s = slice(self.i, self.i + b)
-        self.i += b
-        return self._D(self.xy[s], self.vis[s].astype(float), np.ones(b, bool))
-
-
 def make_clip(folder, frames, seed, fresh):
     from grefit.commands import synth as synth_cmd
 
@@ -65,7 +46,7 @@ def make_clip(folder, frames, seed, fresh):
 
 
 def bench(folder, detector, batch, render_frames):
-    from grefit.pipeline import Pipeline, load_detector
+    from grefit.pipeline import LabelsDetector, Pipeline, load_detector
     from grefit.rig import default_palm_pose
     from grefit.rig import StereoRig
     from grefit.stereo_video import open_stereo
@@ -78,7 +59,7 @@ def bench(folder, detector, batch, render_frames):
     with open_stereo(left, right) as reader:
         n_dec = sum(len(idx) for idx, _, _ in reader.batches(batch))
     t_decode = time.perf_counter() - t0
-    det = LabelDetector(folder / "labels.json") if detector == "labels" else load_detector(detector)
+    det = LabelsDetector(folder / "labels.json") if detector == "labels" else load_detector(detector)
     pipe = Pipeline(rig, palm, det)
     # warm-up on a few frames (model load, first-call allocations), then reset
     with open_stereo(left, right) as reader:

@@ -24,7 +24,8 @@ def add_arguments(p):
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
     p.add_argument("--frames", type=int, default=60, metavar="N", help="clip length (default 60)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
-    p.add_argument("--detector", choices=("cnn", "llm"), default="cnn", help="fingertip detector (default cnn)")
+    p.add_argument("--detector", choices=("cnn", "llm", "oracle"), default="cnn",
+                   help="fingertip detector; oracle = the clip's true tip pixels (default cnn)")
     p.add_argument("--n-eval", type=int, default=100, metavar="N", help="random postures to evaluate (default 100; 0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -73,11 +74,14 @@ def run(args):
     if args.frames <= 0:
         raise UsageError(f"--frames must be positive, got {args.frames}")
     out = Path(args.out)
+    oracle = args.detector == "oracle"
     synth_cmd.run(argparse.Namespace(out_dir=str(out), frames=args.frames, seed=args.seed, rig=None, postures=None,
                                      fps=30.0, palm=None, background="plain", noise=0.0, blur=0.0, force=True))
     process_cmd.run(argparse.Namespace(left=str(out / "left.mp4"), right=str(out / "right.mp4"), side_by_side=False,
                                        rig=str(out / "rig.yaml"), palm=None, out=str(out), render=True, mono=False,
-                                       force=True, detector=args.detector, batch=32, quiet=args.quiet))
+                                       force=True, detector="cnn" if oracle else args.detector,
+                                       labels=str(out / "labels.json") if oracle else None, refine=0, batch=32,
+                                       quiet=args.quiet))
     acc = clip_accuracy(out)
     summary = json.loads((out / "summary.json").read_text())
     print()

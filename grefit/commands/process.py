@@ -49,6 +49,9 @@ def add_arguments(p):
     p.add_argument("--mono", action="store_true", help="left view only: 2-D fingertips under the tendon coupling")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs (and discard a foreign partial run)")
     p.add_argument("--detector", choices=("cnn", "llm"), default="cnn", help="fingertip detector (default cnn)")
+    p.add_argument("--labels", metavar="LABELS.json",
+                   help="instead of a detector, the true tip pixels of a grefit synth labels.json (tests the stereo "
+                        "and PSOM stages alone)")
     p.add_argument("--refine", type=int, default=0, metavar="N",
                    help="rounds of analysis-by-synthesis refinement of the stereo fingertips (default 0; each "
                         "renders the estimate in both views: more accurate, several times slower)")
@@ -113,7 +116,7 @@ def prepare(args):
         "inputs": [_file_key(p) for p in inputs],
         "side_by_side": bool(args.side_by_side),
         "mono": bool(args.mono),
-        "detector": args.detector,
+        "detector": "labels" if args.labels else args.detector,
         "rig": _rig_key(rig, palm),
         "batch": int(args.batch),
         "refine": int(args.refine),
@@ -287,12 +290,12 @@ def build_summary(args, key, rows, times, reader, hand):
 
 def run(args):
     from ..hand import HandModel
-    from ..pipeline import Pipeline, load_detector
+    from ..pipeline import LabelsDetector, Pipeline, load_detector
     from ..stereo_video import VideoError
 
     rig, palm, reader, out, outputs, key = prepare(args)
     try:
-        detector = load_detector(args.detector)
+        detector = None if args.labels else load_detector(args.detector)
     except (FileNotFoundError, ValueError, ImportError) as e:
         raise UsageError(f"detector: {e}") from None
     if args.refine or args.render:
@@ -315,6 +318,11 @@ def run(args):
     if state is not None:
         pipe.tracker.set_state(state)
     start = 0 if resumed is None else int(resumed["frames"][-1]) + 1
+    if args.labels:
+        try:
+            pipe.detector = LabelsDetector(args.labels, start=start)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
     if resumed is not None and not args.quiet:
         print(f"resuming at frame {start} ({ckpt.dir})")
     rows = {k: [resumed[k]] if resumed is not None else [] for k in Checkpoint.FIELDS}
@@ -364,6 +372,11 @@ def run(args):
     except VideoError as e:
         flush()
         raise UsageError(f"{e} (the {sum(len(f) for f in rows['frames'])} frames before it are kept in {ckpt.dir})") from None
+    except ValueError as e:  # a labels file shorter than the video
+        if not args.labels:
+            raise
+        flush()
+        raise UsageError(str(e)) from None
     except BaseException:
         flush()
         raise

@@ -229,6 +229,21 @@ def test_side_by_side_and_mono(clip, tmp_path, use_labels, capsys):
     assert rc == 0 and json.loads((out2 / "summary.json").read_text())["mode"] == "mono"
 
 
+def test_labels_instead_of_a_detector_and_demo(clip, tmp_path, capsys):
+    out = tmp_path / "lab"
+    rc, _ = run(process_args(clip, out, "--labels", str(clip / "labels.json")), capsys)
+    assert rc == 0 and json.loads((out / "summary.json").read_text())["detector"] == "labels"
+    (tmp_path / "short.json").write_text(json.dumps({"frames": json.loads((clip / "labels.json").read_text())["frames"][:5]}))
+    rc, cap = run(process_args(clip, tmp_path / "lab2", "--labels", str(tmp_path / "short.json")), capsys)
+    assert rc == 2 and "labels hold 5 frames" in cap.err
+    rc, cap = run(["demo", "--detector", "oracle", "--out", str(tmp_path / "demo"), "--frames", "10", "--n-eval", "4",
+                   "--quiet"], capsys)
+    assert rc == 0 and "fingertip error" in cap.out
+    for name in ("left.mp4", "right.mp4", "labels.json", "angles.csv", "fingertips.csv", "summary.json",
+                 "reconstruction.mp4"):
+        assert (tmp_path / "demo" / name).exists()
+
+
 def test_evaluate_json_keys_and_bad_input(tmp_path, capsys):
     rc, cap = run(["evaluate", "--n", "6", "--detector", "oracle", "--json", "--quiet"], capsys)
     assert rc == 0
