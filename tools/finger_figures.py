@@ -37,11 +37,26 @@ def _row(rows, test, method, n, nodes="equidistant", local=None):
                  and r["nodes"] == nodes and r.get("local") == local), None)
 
 
+MULTIWAY = (("forward_theta_to_r", "θ → r (forward kinematics)"), ("forward_theta_to_c", "θ → c"),
+            ("inverse_r_to_theta", "r → θ (inverse; FK(θ′) vs r)"), ("inverse_r_to_c", "r → c"),
+            ("pistons_c_to_r", "c → r (pistons to fingertip)"))
+
+
+def multiway_table(cases):
+    """Markdown: the multi-way errors of one network per case ((label, multiway dict), ...)."""
+    out = ["**One network, several ways (grid set; mean / max error in mm)**", "",
+           "| mapping | " + " | ".join(lab for lab, _ in cases) + " |", "|---|" + "---|" * len(cases)]
+    for key, label in MULTIWAY:
+        out.append(f"| {label} | " + " | ".join(f"{mw[key]['mean_error_mm']:.3g} / {mw[key]['max_error_mm']:.3g}"
+                                               for _, mw in cases) + " |")
+    return "\n".join(out) + "\n"
+
+
 def tables(rows, summary):
     """Markdown tables of the results (for docs/finger.md)."""
     out = []
     methods = [("psom", "equidistant", None), ("psom", "chebyshev", None), ("local-psom", "equidistant", 2),
-               ("rbf", "equidistant", None), ("mlp-3-50-3", "equidistant", None), ("mlp-3-100-3", "equidistant", None),
+               ("rbf", "equidistant", None), ("rbf", "chebyshev", None), ("mlp-3-50-3", "equidistant", None), ("mlp-3-100-3", "equidistant", None),
                ("mlp-3-30-30-3", "equidistant", None)]
     for test in ("grid", "random"):
         name = {"grid": "the 10×10×10 joint-grid set (1000 targets)", "random": "500 random reachable positions"}[test]
@@ -62,19 +77,24 @@ def tables(rows, summary):
             out += ["", f"NRMS ratio best baseline / PSOM: **{s['nrms_ratio']:.1f}×** "
                         f"({s['best_baseline_nrms']['method']}; paper 11.6×); mean Cartesian error ratio: "
                         f"**{s['error_ratio']:.2f}×** ({s['best_baseline_error']['method']})."]
+            if "chebyshev_3x3x3_error_ratio_vs_rbf" in s:
+                out += ["", f"On the Chebyshev samples: PSOM / RBF mean error ratio "
+                            f"**{s['chebyshev_3x3x3_error_ratio_vs_rbf']:.2f}×**, NRMS ratio "
+                            f"**{s['chebyshev_3x3x3_nrms_ratio_vs_rbf']:.2f}×**."]
         out.append("")
     ns = sorted({r["n"] for r in rows})
     out += ["**Mean Cartesian error (mm) / NRMS of θ against knots per axis, random set**", "",
             "| method | " + " | ".join(f"n={n}" for n in ns) + " |", "|---|" + "---|" * len(ns)]
     series = [("psom", "equidistant", None), ("psom", "chebyshev", None)]
     series += [("local-psom", nodes, k) for nodes in ("equidistant", "chebyshev") for k in E.LOCAL_WINDOWS]
+    series += [("rbf", "chebyshev", None)]
     series += [(m, "equidistant", None) for m in ("rbf", "mlp-3-50-3", "mlp-3-100-3", "mlp-3-30-30-3")]
     for method, nodes, local in series:
         cells = []
         for n in ns:
             r = _row(rows, "random", method, n, nodes, local)
             cells.append("—" if r is None else f"{r['mean_error_mm']:.3g} / {r['nrms']:.3g}")
-        label = method + (f" {local}³" if local else "") + (f" ({nodes[:4]})" if method.endswith("psom") else "")
+        label = method + (f" {local}³" if local else "") + (f" ({nodes[:4]})" if method.endswith(("psom", "rbf")) else "")
         out.append(f"| {label} | " + " | ".join(cells) + " |")
     out += ["", "**Table 8.1 beside ours: NRMS of θ on the grid set / without the stretched-finger fold "
                 "(θ3 < 5°); the thesis in brackets**", "",
@@ -114,6 +134,18 @@ def refresh_markdown(path, text):
     return True
 
 
+def _commit():
+    """The git commit the table was made at (timings depend on the psom core's version)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10,
+                             cwd=os.path.dirname(os.path.abspath(__file__)))
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs", help="output folder (default docs)")
@@ -139,13 +171,17 @@ def main(argv=None):
         rows = data["rows"]
     else:
         rows = E.compare(args.max_n, progress=lambda msg: print(msg, flush=True), mlp_iter=args.mlp_iter)
-        data = {"rows": rows, "summary": summarise(rows), "seconds": time.perf_counter() - t0}
+        data = {"rows": rows, "summary": summarise(rows), "seconds": time.perf_counter() - t0, "commit": _commit()}
         with open(os.path.join(args.out, "finger_compare.json"), "w", encoding="utf-8") as f:
             json.dump(data, f, indent=0)
     summary = summarise(rows)
     plot_error_vs_knots(rows, os.path.join(args.out, "finger_fig83.png"), "random", paper=E.PAPER)
     plot_error_vs_knots(rows, os.path.join(args.out, "finger_fig83_grid.png"), "grid", paper=E.PAPER)
-    text = tables(rows, summary)
+    cases = []
+    for n, nodes in ((3, "equidistant"), (5, "chebyshev")):
+        mw = E.evaluate_psom(n, nodes, None, "grid")["multiway"]
+        cases.append((f"{n}×{n}×{n} {nodes}", mw))
+    text = tables(rows, summary) + "\n" + multiway_table(cases)
     md = os.path.join(args.out, "finger.md")
     if refresh_markdown(md, text):
         print(f"tables refreshed in {md}")

@@ -139,7 +139,7 @@ def _compare(args):
 
 def _key(row):
     lab = row["method"]
-    if row["method"] in ("psom", "local-psom"):
+    if row["method"] in ("psom", "local-psom", "rbf"):
         lab += f" {row['nodes'][:4]}"
     if row.get("local"):
         lab += f" {row['local']}^3"
@@ -169,7 +169,7 @@ def summarise(rows):
     for test in sorted({r["test"] for r in rows}):
         rs = [r for r in rows if r["test"] == test]
         ps = next((r for r in rs if r["method"] == "psom" and r["n"] == 3 and r["nodes"] == "equidistant"), None)
-        base = [r for r in rs if r["n"] == 3 and r["method"] not in ("psom", "local-psom")]
+        base = [r for r in rs if r["n"] == 3 and r["method"] not in ("psom", "local-psom") and r["nodes"] == "equidistant"]
         s = {}
         if ps and base:
             best_nrms = min(base, key=lambda r: r["nrms"])
@@ -183,6 +183,11 @@ def summarise(rows):
                 "error_ratio": best_err["mean_error_mm"] / ps["mean_error_mm"],
                 "paper_nrms_ratio": 11.6,
             })
+        pc = next((r for r in rs if r["method"] == "psom" and r["n"] == 3 and r["nodes"] == "chebyshev"), None)
+        rc = next((r for r in rs if r["method"] == "rbf" and r["n"] == 3 and r["nodes"] == "chebyshev"), None)
+        if pc and rc:
+            s["chebyshev_3x3x3_error_ratio_vs_rbf"] = rc["mean_error_mm"] / pc["mean_error_mm"]
+            s["chebyshev_3x3x3_nrms_ratio_vs_rbf"] = rc["nrms"] / pc["nrms"]
         ch5 = next((r for r in rs if r["method"] == "psom" and r["n"] == 5 and r["nodes"] == "chebyshev"), None)
         if ch5:
             s["chebyshev_5_relative_error_percent"] = ch5["relative_error_percent"]

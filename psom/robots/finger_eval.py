@@ -190,13 +190,13 @@ def evaluate_psom(n=3, nodes="equidistant", local=None, test="grid", points=500,
     return row
 
 
-def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 1, 2), repeats=3, progress=None):
+def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 1, 2), repeats=5, progress=None):
     """The whole table behind Walter's Fig. 8.3 and Table 8.1, n = 3 ... max_n.
 
     Rows, for every n and test set: the full PSOM (equidistant and Chebyshev),
     the Local PSOM with windows 2, 3, 4 (where they fit; both node kinds), the
-    three MLPs and the RBF interpolator (trained on the equidistant set, the
-    paper's samples).  The timings are the best of ``repeats`` runs.
+    RBF interpolator (both node kinds) and the three MLPs (on the equidistant
+    set, the paper's samples).  The timings are the best of ``repeats`` runs.
     ``progress`` (callable taking a string) hears of each step.
     """
     from .finger_baselines import MLP_ARCHITECTURES, fit_mlp, fit_rbf
@@ -215,20 +215,22 @@ def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 
                     row.pop("_theta"), row.pop("_pistons")
                     rows.append(row)
         say(f"n={n}: PSOMs done")
-        axes, W = F.training_set(n, "equidistant")
-        W = W.reshape(-1, W.shape[-1])
-        models = [fit_rbf(W[:, F.TIP], W[:, F.THETA])]
-        for name in MLP_ARCHITECTURES:
-            models.append(fit_mlp(name, W[:, F.TIP], W[:, F.THETA], seeds=seeds, max_iter=mlp_iter))
-            say(f"n={n}: {name} trained, loss {models[-1].info['training_loss']:.3g} in {models[-1].info['train_seconds']:.1f} s")
-        for model in models:
-            for t in tests:
-                theta_true = cases[t]
-                r = F.tip(theta_true)
-                theta, seconds = _timed(lambda: model.predict(r), repeats)
-                row = {"method": model.name, "n": n, "nodes": "equidistant", "local": None, "test": t}
-                row.update(metrics(theta, theta_true, seconds))
-                row.update({k: v for k, v in model.info.items() if k != "train_seconds"})
-                row["train_seconds"] = model.info["train_seconds"]
-                rows.append(row)
+        for nodes in F.NODE_KINDS:
+            axes, W = F.training_set(n, nodes)
+            W = W.reshape(-1, W.shape[-1])
+            models = [fit_rbf(W[:, F.TIP], W[:, F.THETA])]
+            for name in MLP_ARCHITECTURES if nodes == "equidistant" else ():
+                models.append(fit_mlp(name, W[:, F.TIP], W[:, F.THETA], seeds=seeds, max_iter=mlp_iter))
+                say(f"n={n}: {name} trained, loss {models[-1].info['training_loss']:.3g} "
+                    f"in {models[-1].info['train_seconds']:.1f} s")
+            for model in models:
+                for t in tests:
+                    theta_true = cases[t]
+                    r = F.tip(theta_true)
+                    theta, seconds = _timed(lambda: model.predict(r), repeats)
+                    row = {"method": model.name, "n": n, "nodes": nodes, "local": None, "test": t}
+                    row.update(metrics(theta, theta_true, seconds))
+                    row.update({k: v for k, v in model.info.items() if k != "train_seconds"})
+                    row["train_seconds"] = model.info["train_seconds"]
+                    rows.append(row)
     return rows

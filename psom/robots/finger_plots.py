@@ -118,12 +118,27 @@ def _series(rows, test):
         if row["test"] != test:
             continue
         label = row["method"]
-        if row["method"] in ("psom", "local-psom"):
+        if row["method"] in ("psom", "local-psom", "rbf"):
             label += f" {row['nodes'][:4]}"
         if row.get("local"):
             label += f" {row['local']}³"
         out.setdefault(label, []).append(row)
     return {k: sorted(v, key=lambda r: r["n"]) for k, v in out.items()}
+
+
+_COLORS = {"psom": "C0", "rbf": "C4", "mlp-3-50-3": "C5", "mlp-3-100-3": "C6", "mlp-3-30-30-3": "C7"}
+_LOCAL_COLORS = {2: "C1", 3: "C2", 4: "C3"}
+
+
+def _style(row):
+    """(colour, line style, marker): a colour per method, solid equidistant, dashed Chebyshev."""
+    if row["method"] == "local-psom":
+        color = _LOCAL_COLORS.get(row["local"], "C8")
+    else:
+        color = _COLORS.get(row["method"], "C9")
+    cheb = row["nodes"] == "chebyshev"
+    marker = {"psom": "o", "local-psom": "s", "rbf": "^"}.get(row["method"], "x")
+    return color, "--" if cheb else ("-" if row["method"].endswith("psom") else ":"), marker
 
 
 def plot_error_vs_knots(rows, path, test="random", paper=None):
@@ -134,14 +149,11 @@ def plot_error_vs_knots(rows, path, test="random", paper=None):
     plt = _pyplot()
     series = _series(rows, test)
     fig, axs = plt.subplots(1, 3, figsize=(12.0, 4.0))
-    styles = {"psom": "-", "local-psom": "--", "rbf": ":", "mlp": "-."}
-    for k, (label, rs) in enumerate(series.items()):
+    for label, rs in series.items():
         ns = [r["n"] for r in rs]
-        kind = label.split()[0]
-        style = styles.get(kind, styles["mlp"] if kind.startswith("mlp") else "-")
-        marker = "os^vDx*+<>ph"[k % 12]
+        color, ls, marker = _style(rs[0])
         for ax, key in zip(axs, ("mean_error_mm", "nrms", "us_per_query")):
-            ax.plot(ns, [r[key] for r in rs], style, marker=marker, ms=3.5, lw=1.0, label=label)
+            ax.plot(ns, [r[key] for r in rs], ls=ls, color=color, marker=marker, ms=3.5, lw=1.0, label=label)
     if paper is not None:
         for name, marker in (("psom", "*"), ("mlp-3-50-3", "P"), ("mlp-3-100-3", "X")):
             pts = paper["nrms"][name]
