@@ -27,12 +27,14 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from .common import DATA_DIR, N_TIPS, Detections, as_batch
 
-__all__ = ["CNNDetector", "CoarseNet", "FineNet", "soft_argmax", "DOWN", "CROP", "DEFAULT_WEIGHTS",
+__all__ = ["CNNDetector", "CoarseNet", "FineNet", "soft_argmax", "local_soft_argmax", "DOWN", "CROP", "DEFAULT_WEIGHTS",
            "coarse_to_full", "full_to_coarse"]
 
 DOWN = 8  # stage-1 input is the image shrunk by this factor
 CROP = 40  # stage-2 crop side in full-resolution pixels
 DEFAULT_WEIGHTS = os.path.join(DATA_DIR, "detector_cnn.pt")
+COARSE_RADIUS = 2  # stage-1 soft-argmax window (cells) around the maximum; None: the whole map
+FINE_PASSES = 2  # stage-2 passes, each re-centred on the last answer
 
 
 def _cbr(cin, cout, k=3, s=1, d=1):
@@ -51,6 +53,32 @@ def soft_argmax(logits):
     ys = torch.arange(h, dtype=logits.dtype, device=logits.device)
     x = (p.sum(2) * xs).sum(-1)
     y = (p.sum(3) * ys).sum(-1)
+    return torch.stack([x, y], dim=-1)
+
+
+def local_soft_argmax(logits, radius):
+    """Soft-argmax within a ``(2·radius+1)²`` window around each map's maximum: (N, C, H, W) -> (N, C, 2).
+
+    Where a map has two modes (two candidate tips) the global expectation
+    falls between them; the local one stays on the stronger mode.
+    """
+    n, c, h, w = logits.shape
+    flat = logits.reshape(n, c, h * w)
+    am = flat.argmax(-1)
+    iy, ix = am // w, am % w
+    off = torch.arange(-radius, radius + 1)
+    ys = iy[..., None] + off  # (n, c, k)
+    xs = ix[..., None] + off
+    valid = ((ys >= 0) & (ys < h))[..., :, None] & ((xs >= 0) & (xs < w))[..., None, :]
+    yc, xc = ys.clamp(0, h - 1), xs.clamp(0, w - 1)
+    ni = torch.arange(n)[:, None, None, None]
+    ci = torch.arange(c)[None, :, None, None]
+    win = logits[ni, ci, yc[..., :, None], xc[..., None, :]]
+    win = win.masked_fill(~valid, float("-inf"))
+    k = win.shape[-1]
+    p = torch.softmax(win.reshape(n, c, k * k), -1).reshape(n, c, k, k)
+    x = (p.sum(-2) * xs.to(p.dtype)).sum(-1)
+    y = (p.sum(-1) * ys.to(p.dtype)).sum(-1)
     return torch.stack([x, y], dim=-1)
 
 
@@ -180,15 +208,17 @@ def _to_tensor(batch_hwc):
 class CNNDetector:
     """Coarse-to-fine CNN fingertip detector (see the module docstring)."""
 
-    def __init__(self, coarse, fine, threads=None):
+    def __init__(self, coarse, fine, threads=None, coarse_radius=COARSE_RADIUS, fine_passes=FINE_PASSES):
         self.coarse = _fuse(coarse.eval())
         self.fine = _fuse(fine.eval())
+        self.coarse_radius = coarse_radius
+        self.fine_passes = int(fine_passes)
         for p in list(self.coarse.parameters()) + list(self.fine.parameters()):
             p.requires_grad_(False)
         self.threads = threads
 
     @classmethod
-    def load(cls, path=None, threads=None):
+    def load(cls, path=None, threads=None, **options):
         """Load the weights written by ``tools/train_detector.py`` (default: the committed ones)."""
         path = DEFAULT_WEIGHTS if path is None else os.fspath(path)
         if not os.path.exists(path):
@@ -197,7 +227,7 @@ class CNNDetector:
         coarse, fine = CoarseNet(), FineNet()
         coarse.load_state_dict({k[7:]: v for k, v in state.items() if k.startswith("coarse.")})
         fine.load_state_dict({k[5:]: v for k, v in state.items() if k.startswith("fine.")})
-        return cls(coarse, fine, threads=threads)
+        return cls(coarse, fine, threads=threads, **options)
 
     @torch.inference_mode()
     def detect(self, images):
@@ -207,25 +237,30 @@ class CNNDetector:
         imgs = as_batch(images)
         b, h, w, _ = imgs.shape
         heat, cls = self.coarse(_to_tensor(shrink(imgs)))
-        coarse_xy = coarse_to_full(soft_argmax(heat)).numpy().astype(np.float64)  # (B, 5, 2)
-        hand_p = torch.sigmoid(cls[:, N_TIPS]).numpy()
+        cell = soft_argmax(heat) if self.coarse_radius is None else local_soft_argmax(heat, self.coarse_radius)
+        xy = coarse_to_full(cell).numpy().astype(np.float64)  # (B, 5, 2)
+        hand = torch.sigmoid(cls[:, N_TIPS]).numpy() >= 0.5
         vis_coarse = cls[:, :N_TIPS].numpy()
-        hand = hand_p >= 0.5
-        xy = coarse_xy.copy()
         conf = np.zeros((b, N_TIPS))
         idx = np.flatnonzero(hand)
         if len(idx):
-            orig = crop_origins(coarse_xy[idx], w, h)  # (n, 5, 2)
-            crops = np.empty((len(idx), N_TIPS, CROP, CROP, 3), np.uint8)
-            for j, i in enumerate(idx):
-                for k in range(N_TIPS):
-                    x0, y0 = orig[j, k]
-                    crops[j, k] = imgs[i, y0:y0 + CROP, x0:x0 + CROP]
-            fh, fcls = self.fine(_to_tensor(crops.reshape(-1, CROP, CROP, 3)))
-            fh = fh.reshape(len(idx), N_TIPS, N_TIPS, *fh.shape[-2:])
-            own = torch.diagonal(fh, dim1=1, dim2=2).permute(0, 3, 1, 2)  # (n, 5, h, w)
-            fxy = fine_to_crop(soft_argmax(own)).numpy().astype(np.float64)
-            xy[idx] = fxy + orig
-            fvis = torch.diagonal(fcls.reshape(len(idx), N_TIPS, N_TIPS), dim1=1, dim2=2).numpy()
+            for _ in range(self.fine_passes):
+                fxy, fvis = self._refine(imgs, idx, xy[idx], w, h)
+                xy[idx] = fxy
             conf[idx] = 1.0 / (1.0 + np.exp(-0.5 * (vis_coarse[idx] + fvis)))
         return Detections(xy=xy, confidence=conf, hand=hand)
+
+    def _refine(self, imgs, idx, xy, w, h):
+        """One stage-2 pass on crops centred on ``xy`` (n, 5, 2) of images ``idx``: new xy, visibility logits."""
+        orig = crop_origins(xy, w, h)  # (n, 5, 2)
+        crops = np.empty((len(idx), N_TIPS, CROP, CROP, 3), np.uint8)
+        for j, i in enumerate(idx):
+            for k in range(N_TIPS):
+                x0, y0 = orig[j, k]
+                crops[j, k] = imgs[i, y0:y0 + CROP, x0:x0 + CROP]
+        fh, fcls = self.fine(_to_tensor(crops.reshape(-1, CROP, CROP, 3)))
+        fh = fh.reshape(len(idx), N_TIPS, N_TIPS, *fh.shape[-2:])
+        own = torch.diagonal(fh, dim1=1, dim2=2).permute(0, 3, 1, 2)  # (n, 5, h, w): each crop's own finger
+        fxy = fine_to_crop(soft_argmax(own)).numpy().astype(np.float64) + orig
+        fvis = torch.diagonal(fcls.reshape(len(idx), N_TIPS, N_TIPS), dim1=1, dim2=2).numpy()
+        return fxy, fvis

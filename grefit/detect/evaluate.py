@@ -23,6 +23,8 @@ import time
 
 import numpy as np
 
+from .common import Detections
+
 __all__ = ["heldout_set", "evaluate_detector", "evaluate", "EVAL_SEED"]
 
 EVAL_SEED = 20260  # the training renders use other seeds (tools/train_detector.py: 0)
@@ -72,7 +74,9 @@ def _time_detect(detector, images, batch):
 
 def evaluate_detector(name, detector, images, tips, visible, hand):
     """Scores of one detector on a held-out set (see the module docstring)."""
-    det = detector.detect(images)
+    parts = [detector.detect(images[j:j + 32]) for j in range(0, len(images), 32)]
+    det = Detections(np.concatenate([p.xy for p in parts]), np.concatenate([p.confidence for p in parts]),
+                     np.concatenate([p.hand for p in parts]))
     ms1 = _time_detect(detector, images, 1)
     ms16 = _time_detect(detector, images, 16) if len(images) >= 16 else None
     reported = det.hand[:, None] & (det.confidence >= CONF_THRESHOLD)

@@ -100,3 +100,16 @@ def test_gabor_jets_and_pca():
     assert z.shape == (200, 3) and abs(z[:, 0].std(ddof=1) - 1) < 1e-6
     back = PCA.from_arrays(p.to_arrays("p_"), "p_")
     assert np.allclose(back.transform(x), z, atol=1e-4)
+
+
+def test_local_soft_argmax_stays_on_the_stronger_mode():
+    from grefit.detect.cnn import local_soft_argmax
+
+    two = gaussian_logits([(4.3, 5.6), (15.0, 12.0)], 20, 20, 1.0)
+    two = torch.logsumexp(torch.stack([two[:, :1], two[:, 1:] - 0.5]), 0)  # second mode weaker
+    g = soft_argmax(two)[0, 0].numpy()
+    loc = local_soft_argmax(two, 3)[0, 0].numpy()
+    assert np.linalg.norm(g - [4.3, 5.6]) > 3.0  # the global expectation lies between the modes
+    assert np.linalg.norm(loc - [4.3, 5.6]) < 0.05
+    edge = gaussian_logits([(0.2, 19.0)], 20, 20, 0.7)
+    assert np.isfinite(local_soft_argmax(edge, 2).numpy()).all()
