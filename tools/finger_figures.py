@@ -158,9 +158,8 @@ def main(argv=None):
 
     axes, W = F.training_set(3, "equidistant")
     plot_training_set(W, os.path.join(args.out, "finger_fig7ab.png"))
-    row = E.evaluate_psom(3, "equidistant", None, "grid", with_multiway=False)
-    theta = row["_theta"]
-    plot_backtransform(theta, row["_pistons"], F.tip(theta), os.path.join(args.out, "finger_fig7cde.png"),
+    row, theta, pistons = E.evaluate_psom(3, "equidistant", None, "grid", with_multiway=False, return_outputs=True)
+    plot_backtransform(theta, pistons, F.tip(theta), os.path.join(args.out, "finger_fig7cde.png"),
                        grid_shape=(10, 10, 10), r_target=F.tip(E.test_joints("grid")),
                        title=f"10×10×10 grid set back-transformed by the 3×3×3 PSOM: mean error {row['mean_error_mm']:.2f} mm")
     print(f"Fig. 7a-e written ({time.perf_counter() - t0:.1f} s)")

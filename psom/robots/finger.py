@@ -55,7 +55,7 @@ __all__ = [
     "JOINT_NAMES", "JOINT_RANGES_DEG", "Cylinder", "CYLINDERS",
     "COMPONENTS", "THETA", "PISTONS", "TIP",
     "pistons", "joints_from_pistons", "tip", "embed", "lever_arm",
-    "workspace_length", "node_axes", "training_set", "build_psom", "search_margin",
+    "workspace_length", "NODE_KINDS", "node_axes", "training_set", "build_psom", "search_margin",
     "grid_test_set", "random_test_set", "random_joints",
     "ik_queries", "IK_KINDS", "finger_embedding_7d", "EMBEDDING_7D", "IK_WEIGHTS_7D", "ik_psom_7d",
 ]

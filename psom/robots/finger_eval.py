@@ -160,14 +160,14 @@ def multiway(net, theta_true):
 
 
 def evaluate_psom(n=3, nodes="equidistant", local=None, test="grid", points=500, seed=0,
-                  repeats=1, with_multiway=True, net=None):
+                  repeats=1, with_multiway=True, net=None, return_outputs=False):
     """One PSOM (``local=None``) or Local PSOM row of the table, as a dict.
 
     Returns the row (``method``, ``n``, ``nodes``, ``local``, ``test`` and the
     :func:`metrics`, plus ``converged_fraction`` and ``outside_fraction`` of
     the completions, ``build_ms`` and, with ``with_multiway``, ``multiway``).
-    The ``net`` is built unless given; the returned predictions are in
-    ``row["_theta"]`` (popped by the callers that print JSON).
+    The ``net`` is built unless given.  With ``return_outputs`` the result is
+    ``(row, theta, pistons)``: the joint angles and pistons the network returned.
     """
     theta_true = test_joints(test, points, seed)
     r = F.tip(theta_true)
@@ -185,9 +185,7 @@ def evaluate_psom(n=3, nodes="equidistant", local=None, test="grid", points=500,
     row["build_ms"] = 1e3 * build
     if with_multiway:
         row["multiway"] = multiway(net, theta_true)
-    row["_theta"] = theta
-    row["_pistons"] = res.x[:, F.PISTONS]
-    return row
+    return (row, theta, res.x[:, F.PISTONS]) if return_outputs else row
 
 
 def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 1, 2), repeats=5, progress=None):
@@ -211,9 +209,7 @@ def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 
                     continue
                 net = F.build_psom(n, nodes, local)
                 for t in tests:
-                    row = evaluate_psom(n, nodes, local, t, points, seed, repeats, with_multiway=False, net=net)
-                    row.pop("_theta"), row.pop("_pistons")
-                    rows.append(row)
+                    rows.append(evaluate_psom(n, nodes, local, t, points, seed, repeats, with_multiway=False, net=net))
         say(f"n={n}: PSOMs done")
         for nodes in F.NODE_KINDS:
             axes, W = F.training_set(n, nodes)

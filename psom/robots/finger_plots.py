@@ -169,7 +169,8 @@ def plot_error_vs_knots(rows, path, test="random", paper=None):
         ax.grid(True, which="both", lw=0.3)
         ax.tick_params(labelsize=7)
     axs[2].legend(fontsize=6, ncol=2, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    axs[1].legend(handles=axs[1].get_legend_handles_labels()[0][-3:], fontsize=6, loc="lower left") if paper else None
+    if paper is not None:
+        axs[1].legend(handles=axs[1].get_legend_handles_labels()[0][-3:], fontsize=6, loc="lower left")
     name = {"random": "500 random reachable positions", "grid": "10×10×10 joint-grid set"}[test]
     fig.suptitle(f"Finger inverse kinematics vs knots per axis ({name})", fontsize=10)
     fig.tight_layout()

@@ -32,7 +32,7 @@ def test_forward_kinematics_batches_and_rejects_bad_shapes():
     R = F.tip(T)
     assert R.shape == (7, 3)
     assert np.allclose(R[2], F.tip(T[2]))
-    assert np.allclose(np.linalg.norm(F.tip(T[:, :]) * [1, 1, 1], axis=1) <= LT + 1e-9, True)
+    assert np.all(np.linalg.norm(R, axis=1) <= LT + 1e-9)      # never beyond the stretched finger
     with pytest.raises(ValueError):
         F.tip(np.zeros(4))
 
