@@ -150,7 +150,9 @@ def format_table(rows, test, key="mean_error_mm", fmt="{:8.3f}"):
     """A text table: one line per method, one column per n (``key`` of each row)."""
     rs = [r for r in rows if r["test"] == test]
     ns = sorted({r["n"] for r in rs})
-    labels = list(dict.fromkeys(_key(r) for r in rs))
+    rank = {"psom": 0, "local-psom": 1, "rbf": 2}
+    order = sorted(rs, key=lambda r: (rank.get(r["method"], 3), r["nodes"] != "equidistant", r.get("local") or 0))
+    labels = list(dict.fromkeys(_key(r) for r in order))
     cell = {(_key(r), r["n"]): r for r in rs}
     out = [f"{test} test set: mean Cartesian error (mm) | NRMS of theta, per knots per axis n",
            f"{'method':22s}" + "".join(f"{'n=' + str(n):>18s}" for n in ns)]
