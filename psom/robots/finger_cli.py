@@ -77,8 +77,9 @@ def _single(args):
     from . import finger_eval as E
 
     test = args.test or "grid"
+    # best of 3 batches: the first call also pays the core's one-off start-up (compiled search)
     row, theta, pistons = E.evaluate_psom(args.n, args.nodes, args.local, test, args.points, args.seed,
-                                          return_outputs=True)
+                                          repeats=3, return_outputs=True)
     paper = {"mean_error_mm_3x3x3": E.PAPER["mean_error_mm"],
              "relative_error_percent_3x3x3": E.PAPER["relative_error_percent"],
              "workspace_mm": E.PAPER["workspace_mm"], "nrms_table_8_1_psom": E.PAPER["nrms"]["psom"].get(args.n)}
