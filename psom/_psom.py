@@ -328,7 +328,7 @@ class PSOM:
         N = Wc.shape[0]
         k = min(k, N)
         uniform = np.all(P == P[0])
-        if uniform and N > 512:
+        if uniform and N > 128:
             # a k-d tree over the weighted input components: O(log N) per query
             p = P[0]
             key = cols.tobytes() + p.tobytes()
@@ -518,6 +518,7 @@ class LocalPSOM(PSOM):
         B = x.shape[1]
         s = start.copy()  # (m, B)
         win = self._window_start(s.T)
+        prev = np.full_like(win, -1)
         cost = np.zeros(B)
         conv = np.zeros(B, bool)
         n_iter = np.zeros(B, int)
@@ -533,8 +534,12 @@ class LocalPSOM(PSOM):
             n_iter[todo] += nit
             new = self._window_start(st.T)
             moved = np.any(new != win[todo], axis=1)
+            # a window that moves back to the one it came from would ping-pong
+            # between two cells (s* on their border): keep the current result
+            back = np.all(new == prev[todo], axis=1)
+            prev[todo] = win[todo]
             win[todo] = new
-            todo = todo[moved]
+            todo = todo[moved & ~back]
             if todo.size == 0:
                 break
         return s, cost, conv, n_iter
