@@ -37,15 +37,19 @@ DETECTORS = ("cnn", "llm")
 #: the calibrated stereo measurement model (tools/calibrate_tip_depth.py)
 STEREO_CALIBRATION_PATH = Path(__file__).resolve().parent.parent / "data" / "stereo_calibration.json"
 
-#: least normalised correlation between the image and the rendered estimate around a
-#: refined fingertip (17 x 17 grey patches).  Measured on 160 rendered postures:
-#: refined tips with a correlation below 0.5 were 7.3 mm off on average, 0.5-0.8
-#: 1.8 mm, 0.8-0.9 0.85 mm, above 0.9 0.9 mm
-REFINE_MIN_APPEARANCE = 0.8
-
-#: largest deviation (pixels) of a refinement's synthetic bias from the calibrated
-#: measurement model's bias before the synthetic match counts as a false match
-REFINE_MAX_BIAS_DEVIATION = 1.5
+#: Refinement by synthesis: the rendered estimate's fingertip neighbourhood
+#: (grey, ``2 * REFINE_HALF + 1`` pixels square) is searched in each camera image
+#: within ``REFINE_SEARCH`` pixels of where the model puts the tip, and must be
+#: found with a normalised correlation of at least ``REFINE_MIN_SCORE``.
+REFINE_HALF = 10
+REFINE_SEARCH = 10
+REFINE_MIN_SCORE = 0.7
+#: With two or more rounds, the last one may move a tip by at most this many
+#: pixels: an estimate that has not converged onto the image by then is a false
+#: match.  Measured on 300 rendered postures with two rounds (CNN tips): 1 px kept
+#: 470 tips at 0.74 mm mean (max 6.7), 2 px 761 at 0.83 mm (max 7.4), 4 px 875
+#: at 1.0 mm (max 45).
+REFINE_MAX_FINAL_SHIFT = 2.0
 
 #: least detector confidence for a tip to count as found
 MIN_DETECTION_CONFIDENCE = 0.5
@@ -204,9 +208,9 @@ class Pipeline:
         The stereo measurement model's ``k`` (:mod:`grefit.posture`); default
         from ``data/stereo_calibration.json``.
     refine : int
-        Rounds of analysis-by-synthesis refinement of the stereo fingertips
-        (0: none; each round renders the estimate in both views, about 10 ms
-        per frame on 2 cores).  See :meth:`_refine`.
+        Rounds of analysis-by-synthesis refinement of the fingertips (0: none;
+        each round renders the estimate in both views, about 10 ms per frame
+        on 2 cores).  See :meth:`_refine`.
     """
 
     def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None,
@@ -239,19 +243,19 @@ class Pipeline:
             raise ValueError(f"refine must be >= 0, got {refine!r}")
         self._renderer = None
 
-    def _refine(self, lefts, m, xy, first, found):
-        """Analysis by synthesis: correct each tip's disparity by the bias the same measurement shows on
-        the hand model rendered at the current estimate, ``refine`` times.
+    def _refine(self, lefts, rights, first, found):
+        """Analysis by synthesis: align the rendered estimate with the images, ``refine`` times.
 
-        The template disparity of a fingertip mixes its shaded surface and its
-        outline (see :mod:`grefit.posture`); rendering the estimated posture in
-        both views and measuring it at the model's own tip pixels shows that
-        mix for this very configuration: ``bias = d_synthetic - d_model_tip``.
-        The measured disparity less the bias is the tip's disparity.  A tip
-        whose rendered neighbourhood does not look like the image (normalised
-        correlation of the left patches below :data:`REFINE_MIN_APPEARANCE`)
-        was measured on a wrong posture or a false match: not found.  A tip
-        whose rendered counterpart cannot be measured keeps the first estimate.
+        Each round renders the current estimate in both views, cuts the
+        neighbourhood of each model fingertip out of the renders, and finds it
+        in the camera images near the model tip (normalised correlation,
+        sub-pixel peak).  The shift moves the model tip's pixel in each view
+        onto the real tip's: the two corrected pixels are triangulated and the
+        PSOMs (fingertip input) give the next estimate.  Where the estimate is
+        right the render looks like the image and the shift is zero; this
+        removes the bias of the local template stereo (:mod:`grefit.posture`)
+        and much of the detector's pixel error.  A tip whose neighbourhood is
+        not found in both views is not found.
 
         Returns hand-frame fingertips (B, 5, 3), the mask of usable ones, and
         the same points in the left camera frame.
@@ -260,56 +264,32 @@ class Pipeline:
 
         if self._renderer is None:
             self._renderer = Renderer(*self.rig.image_size)
-        B = xy.shape[0]
+        B = lefts.shape[0]
         angles = first.angles_deg.copy()
-        points = np.full((B, 5, 3), np.nan)
         ok = found.copy()
-        fallback = np.zeros_like(ok)
-        for it in range(self.refine):
-            views = [[self._renderer.render(a, self.rig, v, self.palm_pose).rgb for a in angles] for v in ("left", "right")]
-            Ls, Rs = np.stack(views[0]), np.stack(views[1])
+        points = np.full((B, 5, 3), np.nan)
+        for rnd in range(self.refine):
             model_cam = to_camera(self.posture.fingertips(angles), self.palm_pose)
-            px_model = self.rig.project(model_cam.reshape(-1, 3), "left").reshape(B, 5, 2)
-            ms = self.stereo.measure(Ls, Rs, px_model, valid=ok)
-            if it == 0:
-                # the model's own tip cannot be matched either: keep the first estimate for it,
-                # if the rendered first estimate looks like the image there
-                fallback = ok & ~ms.ok
-                if np.any(fallback):
-                    fallback &= _patch_similarity(lefts, Ls, xy, px_model, fallback) >= REFINE_MIN_APPEARANCE
-            d_tip = self.stereo.disparity_of(model_cam.reshape(-1, 3)).reshape(B, 5)
-            bias = ms.disparity - d_tip
-            # the calibrated measurement model predicts the bias; a synthetic match far from it is
-            # itself a false match: keep the first estimate there
-            implausible = ok & ms.ok & (np.abs(bias - self._model_bias(angles, d_tip)) > REFINE_MAX_BIAS_DEVIATION)
-            if it == 0:
-                fallback |= implausible & (_patch_similarity(lefts, Ls, xy, px_model, implausible)
-                                           >= REFINE_MIN_APPEARANCE)
-            ok = ok & ms.ok & ~implausible
-            d = m.disparity - bias
+            pix = {}
+            for view, images in (("left", lefts), ("right", rights)):
+                synth = np.stack([self._renderer.render(a, self.rig, view, self.palm_pose).rgb for a in angles])
+                p_model = self.rig.project(model_cam.reshape(-1, 3), view).reshape(B, 5, 2)
+                shift, score = _align(images, synth, p_model, ok)
+                ok = ok & (score >= REFINE_MIN_SCORE)
+                if rnd == self.refine - 1 and self.refine > 1:
+                    # by the last round the estimate has converged onto the image, or it never will
+                    ok &= np.hypot(shift[..., 0], shift[..., 1]) <= REFINE_MAX_FINAL_SHIFT
+                pix[view] = p_model + shift
             points = np.full((B, 5, 3), np.nan)
-            points[ok] = self.stereo.triangulate(m.rectified_px[ok], d[ok])
+            if np.any(ok):
+                rl = self.stereo.rectify_points(pix["left"][ok])
+                rr = self.stereo.rectify_points(pix["right"][ok], view="right")
+                points[ok] = self.stereo.triangulate(rl, rl[:, 0] - rr[:, 0])
             step = self.posture.solve(to_hand(points, self.palm_pose), found=ok, prev_angles=angles)
             ok = ok & step.found
             angles = step.angles_deg
-        if np.any(ok):
-            ok &= _patch_similarity(lefts, Ls, xy, px_model, ok) >= REFINE_MIN_APPEARANCE
         points[~ok] = np.nan
-        first_cam = to_camera(first.tips_hand, self.palm_pose)
-        points[fallback] = first_cam[fallback]
-        ok |= fallback
         return to_hand(points, self.palm_pose), ok, points
-
-    def _model_bias(self, angles, d_tip):
-        """The measurement model's bias ``k (d_centre - d_tip)`` (B, 5) of the model at ``angles``."""
-        hp = self.posture
-        B = angles.shape[0]
-        out = np.zeros((B, 5))
-        tips = hp.fingertips(angles)
-        for f in range(5):
-            obs = hp.observed_point(f, angles[:, 4 * f:4 * f + 3], tips[:, f])
-            out[:, f] = self.stereo.disparity_of(to_camera(obs, self.palm_pose)) - d_tip[:, f]
-        return out
 
     def reset(self):
         """Forget the frame-to-frame state (warm starts, held angles)."""
@@ -367,7 +347,7 @@ class Pipeline:
             s0, prev = (self.tracker.last_s, self.tracker.last_angles) if warm else (None, None)
             first = self.posture.solve_observed(meas, s0=s0, found=found, prev_angles=prev)
             tr = time.perf_counter()
-            meas, found, points = self._refine(lefts, m, xy, first, found & first.found)
+            meas, found, points = self._refine(lefts, np.asarray(rights), first, found & first.found)
             t_ref = time.perf_counter() - tr
             mode = "tip"
         if warm:
@@ -394,20 +374,49 @@ class Pipeline:
         return FrameResults(frames, res.angles_deg, tips_cam, conf, found, hand_seen, measured, xy, res.residual)
 
 
-def _patch_similarity(images, synth, px, px_synth, mask, half=8):
-    """Normalised correlation (B, 5) of grey patches of ``images`` at ``px`` and ``synth`` at ``px_synth``."""
-    B = images.shape[0]
-    out = np.full((B, 5), -1.0)
-    H, W = images.shape[1:3]
-    luma = np.array([0.299, 0.587, 0.114])
+def _align(images, synth, p_model, mask, half=REFINE_HALF, search=REFINE_SEARCH):
+    """Where the rendered neighbourhood of each model tip lies in the camera image.
+
+    Parameters
+    ----------
+    images, synth : (B, H, W, 3) uint8, camera images and renders of one view
+    p_model : (B, 5, 2) the model tips' pixels in that view
+    mask : (B, 5) bool, the tips to align
+
+    Returns
+    -------
+    shift : (B, 5, 2) pixels to add to ``p_model`` (NaN where not aligned)
+    score : (B, 5) the peak normalised correlation (-1 where not aligned)
+    """
+    import cv2
+
+    B, H, W = images.shape[:3]
+    shift = np.full((B, 5, 2), np.nan)
+    score = np.full((B, 5), -1.0)
+    m = half + search
     for b, f in zip(*np.nonzero(mask)):
-        u, v = np.round(px[b, f]).astype(int)
-        us, vs = np.round(px_synth[b, f]).astype(int)
-        if not (half <= u < W - half and half <= v < H - half and half <= us < W - half and half <= vs < H - half):
+        if not np.all(np.isfinite(p_model[b, f])):
             continue
-        a = images[b, v - half:v + half + 1, u - half:u + half + 1] @ luma
-        c = synth[b, vs - half:vs + half + 1, us - half:us + half + 1] @ luma
-        a, c = a - a.mean(), c - c.mean()
-        den = np.sqrt((a * a).sum() * (c * c).sum())
-        out[b, f] = float((a * c).sum() / den) if den > 0 else -1.0
-    return out
+        u, v = np.round(p_model[b, f]).astype(int)
+        if not (m <= u < W - m and m <= v < H - m):
+            continue
+        tmpl = cv2.cvtColor(synth[b, v - half:v + half + 1, u - half:u + half + 1], cv2.COLOR_RGB2GRAY)
+        if float(tmpl.std()) < 1.0:
+            continue
+        win = cv2.cvtColor(images[b, v - m:v + m + 1, u - m:u + m + 1], cv2.COLOR_RGB2GRAY)
+        r = cv2.matchTemplate(win, tmpl, cv2.TM_CCOEFF_NORMED)
+        _, best, _, (jx, jy) = cv2.minMaxLoc(r)
+        d = [0.0, 0.0]
+        if 0 < jx < r.shape[1] - 1:
+            d[0] = _vertex(r[jy, jx - 1], r[jy, jx], r[jy, jx + 1])
+        if 0 < jy < r.shape[0] - 1:
+            d[1] = _vertex(r[jy - 1, jx], r[jy, jx], r[jy + 1, jx])
+        shift[b, f] = (jx - search + d[0], jy - search + d[1])
+        score[b, f] = best
+    return shift, score
+
+
+def _vertex(lo, c, hi):
+    """Sub-pixel offset of a parabola's vertex through three samples around a maximum."""
+    den = lo - 2.0 * c + hi
+    return float(np.clip(0.5 * (lo - hi) / den, -0.5, 0.5)) if den < 0 else 0.0

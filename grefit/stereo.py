@@ -195,14 +195,17 @@ class TipStereo:
 
     # -- geometry -------------------------------------------------------------
 
-    def rectify_points(self, px_left):
-        """Left-image pixels (N, 2) -> rectified left pixels (N, 2)."""
-        p = np.asarray(px_left, dtype=np.float64).reshape(-1, 1, 2)
+    def rectify_points(self, px, view="left"):
+        """Pixels (N, 2) of ``view``'s image -> its rectified pixels (N, 2)."""
+        p = np.asarray(px, dtype=np.float64).reshape(-1, 1, 2)
         if p.shape[0] == 0:
             return np.zeros((0, 2))
         if self.identity:
             return p.reshape(-1, 2).copy()
-        out = cv2.undistortPoints(p, self.rig.K1, self.rig.D1, R=self.R1, P=self.rect.P1)
+        if view == "left":
+            out = cv2.undistortPoints(p, self.rig.K1, self.rig.D1, R=self.R1, P=self.rect.P1)
+        else:
+            out = cv2.undistortPoints(p, self.rig.K2, self.rig.D2, R=self.rect.R2, P=self.rect.P2)
         return out.reshape(-1, 2)
 
     def triangulate(self, rect_px, disparity):
