@@ -421,8 +421,8 @@ def track_psom(net, path, goal=None, schedule="fixed", home=HOME, steps=10, rest
     points from the previous ``s*`` and, where the search ends above the
     library's restart threshold (a soft goal the kinematics does not allow, or
     a poor local minimum), from ``restarts`` of the nearest nodes; the best
-    trial wins.  A search that stops unconverged on the border of the search
-    box (a joint limit) is polished by :func:`_complete_at_limits`.
+    trial wins.  A joint held at its limit by a soft goal is handled by the
+    search's active set (the coordinate is frozen on the box).
     """
     path = np.asarray(path, dtype=float)
     p = _weights(goal, schedule, steps)
@@ -437,42 +437,12 @@ def track_psom(net, path, goal=None, schedule="fixed", home=HOME, steps=10, rest
     t0 = time.perf_counter()
     for i, r in enumerate(path):
         x[R] = r
-        res = _complete_at_limits(net, x, p, s, 4 if i == 0 else restarts)
+        res = net.complete(x, p, s0=s, max_restarts=4 if i == 0 else restarts)
         s = res.s
         theta[i], w_r[i] = res.x[THETA], res.x[R]
         iters[i], conv[i] = res.n_iter, res.converged
     seconds = time.perf_counter() - t0
     return Track(theta, seconds, iters, np.linalg.norm(w_r - path, axis=1), conv)
-
-
-def _complete_at_limits(net, x, p, s0, restarts, pin=100.0, rounds=2):
-    """``net.complete``, then a polish of searches that stall on a joint limit.
-
-    The library's Levenberg-Marquardt step projects the iterate onto the
-    search box: with a joint pressed against its limit (a soft goal pushing
-    it there) each step is cut off and the search crawls along the border,
-    often unconverged after its 50 iterations.  Workaround: pin the joints at
-    their limits, as inputs of the embedding (``x_k = s_k``, ``p_k = pin``),
-    and search again from there, so that the step solves for the free joints
-    only; keep the result where it lowers the cost under the final weights.
-    """
-    res = net.complete(x, p, s0=s0, max_restarts=restarts)
-    p_final = p.validated(len(x))[-1] if isinstance(p, Schedule) else p
-    lo, hi = net.box
-    xf = np.nan_to_num(x)
-    for _ in range(rounds):
-        at = (res.s <= lo) | (res.s >= hi)
-        if res.converged or not at.any():
-            break
-        x2, p2 = x.copy(), p_final.copy()
-        x2[:4][at], p2[:4][at] = res.s[at], pin
-        polished = net.complete(x2, p2, s0=res.s, max_restarts=0)
-        cost = float(np.sum(p_final * (xf - polished.x) ** 2))
-        if not cost < res.cost:
-            break
-        polished.cost, polished.n_iter = np.asarray(cost), polished.n_iter + res.n_iter
-        res = polished
-    return res
 
 
 def track_dls(path, goal=None, home=HOME, damping=0.01, gain=0.3, max_iter=100, tol=1e-9):
