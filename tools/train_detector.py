@@ -7,7 +7,7 @@
 The renders are made once and cached under /tmp (GREFIT_DETECT_CACHE); the
 same ``--n``/``--seed`` reuse them.  Everything draws from ``--seed``, so a
 rerun with the same arguments and thread count gives the same weights.
-Writes ``detector_cnn.pt`` (a torch state_dict of both stages),
+Writes ``detector_cnn.pt`` (a torch state_dict of the three stages),
 ``detector_llm.npz`` and ``detector_train.json`` (timings, losses and
 validation errors) into ``--out``.
 """
@@ -26,12 +26,76 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault("__EGL_VENDOR_LIBRARY_FILENAMES", "/usr/share/glvnd/egl_vendor.d/50_mesa.json")
 
 
+def _summary(err):
+    d = np.linalg.norm(err, axis=-1)
+    return {"val_mean_px": round(float(d.mean()), 3), "val_p95_px": round(float(np.percentile(d, 95)), 3)}
+
+
+def train_cnn(args, ds, train_idx, val_idx, out, report, log):
+    """Stages coarse -> mid -> fine; each crop stage learns behind the previous stage's validation errors."""
+    import torch
+
+    from grefit.detect.cnn import split_state
+    from grefit.detect.train import coarse_errors, fine_errors, train_coarse, train_fine
+
+    path = os.path.join(out, "detector_cnn.pt")
+    stages = [s for s in args.stages.split(",") if s]
+    unknown = sorted(set(stages) - {"coarse", "mid", "fine"})
+    if unknown:
+        raise SystemExit(f"unknown --stages {unknown}")
+    have = split_state(torch.load(path, map_location="cpu", weights_only=True)) if os.path.exists(path) else {}
+    missing = sorted({"coarse", "fine"} - set(stages) - set(have))
+    if missing:
+        raise SystemExit(f"{path} has no {missing} stage weights: train them (--stages)")
+    if args.resume and not set(stages) <= set(have):
+        raise SystemExit(f"--resume: {path} lacks some of the stages {stages}")
+    nets = {}
+    epochs = {"coarse": args.coarse_epochs, "mid": args.mid_epochs, "fine": args.fine_epochs}
+    pool = None
+    for stage in ("coarse", "mid", "fine"):
+        t0 = time.time()
+        if stage not in stages and stage not in have:
+            continue  # an optional stage (mid) that this model does without
+        if stage in stages:
+            init = have[stage] if args.resume else None
+            if stage == "coarse":
+                net, hist = train_coarse(ds, train_idx, epochs=epochs[stage], seed=args.seed, log=log, net=init)
+            else:
+                net, hist = train_fine(ds, train_idx, err_pool=pool, epochs=epochs[stage], seed=args.seed, log=log,
+                                       level=stage, net=init)
+            run = {"seconds": round(time.time() - t0, 1), "epochs": epochs[stage], "loss": hist}
+            if args.resume:  # a further training cycle from the weights there were
+                report[stage] = {"runs": report.get(stage, {}).get("runs", [report.get(stage, {})]) + [run]}
+            else:
+                report[stage] = run
+        else:
+            net = have[stage].eval()
+            log(f"{stage}: kept from {path}")
+        nets[stage] = net
+        if stage == "coarse":
+            err, vis = coarse_errors(net, ds, val_idx)
+            err = err[vis]
+        else:
+            err = fine_errors(net, ds, val_idx, pool, seed=args.seed, level=stage)
+        report.setdefault(stage, {}).update(_summary(err))
+        log(f"{stage}: val mean {report[stage]['val_mean_px']:.3f} px, p95 {report[stage]['val_p95_px']:.3f} px")
+        pool = err
+    state = {f"{stage}.{k}": v for stage, net in nets.items() for k, v in net.state_dict().items()}
+    torch.save(state, path)
+    log(f"wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--n", type=int, default=10000, help="rendered training images (default 10000)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--coarse-epochs", type=int, default=12)
-    ap.add_argument("--fine-epochs", type=int, default=6)
+    ap.add_argument("--coarse-epochs", type=int, default=40)
+    ap.add_argument("--mid-epochs", type=int, default=16)
+    ap.add_argument("--fine-epochs", type=int, default=12)
+    ap.add_argument("--stages", default="coarse,mid,fine",
+                    help="CNN stages to train (default all); the others are kept from the --out weights")
+    ap.add_argument("--resume", action="store_true",
+                    help="start the --stages from the weights in --out (one more training cycle) instead of afresh")
     ap.add_argument("--only", choices=("all", "cnn", "llm"), default="all")
     ap.add_argument("--out", default=None, help="output folder (default: the repository's data/)")
     ap.add_argument("--cache", default=None, help="render cache folder (default /tmp/grefit_detect_cache)")
@@ -69,27 +133,7 @@ def main(argv=None):
     train_idx, val_idx = np.sort(idx[n_val:]), np.sort(idx[:n_val])
 
     if args.only in ("all", "cnn"):
-        from grefit.detect.train import coarse_errors, fine_errors, train_coarse, train_fine
-
-        t0 = time.time()
-        coarse, hist_c = train_coarse(ds, train_idx, epochs=args.coarse_epochs, seed=args.seed, log=log)
-        err, vis = coarse_errors(coarse, ds, val_idx)
-        e_vis = err[vis]
-        d = np.linalg.norm(e_vis, axis=1)
-        report["coarse"] = {"seconds": round(time.time() - t0, 1), "loss": hist_c,
-                            "val_mean_px": float(d.mean()), "val_p95_px": float(np.percentile(d, 95))}
-        log(f"coarse: val mean {d.mean():.2f} px, p95 {np.percentile(d, 95):.2f} px")
-        t0 = time.time()
-        fine, hist_f = train_fine(ds, train_idx, err_pool=e_vis, epochs=args.fine_epochs, seed=args.seed, log=log)
-        fe = fine_errors(fine, ds, val_idx, e_vis, seed=args.seed)
-        report["fine"] = {"seconds": round(time.time() - t0, 1), "loss": hist_f,
-                          "val_mean_px": float(fe.mean()), "val_p95_px": float(np.percentile(fe, 95))}
-        log(f"fine: val mean {fe.mean():.3f} px, p95 {np.percentile(fe, 95):.3f} px")
-        state = {f"coarse.{k}": v for k, v in coarse.state_dict().items()}
-        state.update({f"fine.{k}": v for k, v in fine.state_dict().items()})
-        path = os.path.join(out, "detector_cnn.pt")
-        torch.save(state, path)
-        log(f"wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)")
+        train_cnn(args, ds, train_idx, val_idx, out, report, log)
 
     if args.only in ("all", "llm"):
         from grefit.detect.hierarchy import train_llm_detector

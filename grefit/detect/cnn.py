@@ -5,10 +5,16 @@ Stage 1 (``CoarseNet``) sees the whole image at an eighth of its resolution
 visibility and a heatmap per tip (one cell = 16 full-resolution pixels) whose
 soft-argmax is the coarse tip position.
 
-Stage 2 (``FineNet``) sees a full-resolution crop (``CROP``×``CROP`` pixels)
-centred on each coarse tip; it has one heatmap per finger at half the crop's
-resolution and the channel of the crop's own finger gives, by soft-argmax,
-the tip to a fraction of a pixel, plus a second visibility opinion.
+Stage 2 (``MidNet``, optional: used when the weights hold it) sees a grey
+half-resolution crop (``MID_CROP`` pixels, twice that in the image) round
+each coarse tip and moves it by the soft-argmax of the crop's own finger's
+heatmap: enough context to tell where along the finger the tip lies.
+
+Stage 3 (``FineNet``) sees a full-resolution colour crop (``CROP``×``CROP``
+pixels) centred on each tip so far (``fine_passes`` times, re-centred each
+time); it has one heatmap per finger at half the crop's resolution and the
+channel of the crop's own finger gives, by soft-argmax, the tip to a fraction
+of a pixel, plus a second visibility opinion.
 
 The per-tip confidence is the sigmoid of the mean of the two stages'
 visibility logits; a frame whose hand probability is below one half reports
@@ -27,14 +33,15 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from .common import DATA_DIR, N_TIPS, Detections, as_batch
 
-__all__ = ["CNNDetector", "CoarseNet", "FineNet", "soft_argmax", "local_soft_argmax", "DOWN", "CROP", "DEFAULT_WEIGHTS",
-           "coarse_to_full", "full_to_coarse"]
+__all__ = ["CNNDetector", "CoarseNet", "MidNet", "FineNet", "split_state", "MID_CROP", "soft_argmax",
+           "local_soft_argmax", "DOWN", "CROP", "DEFAULT_WEIGHTS", "coarse_to_full", "full_to_coarse"]
 
 DOWN = 8  # stage-1 input is the image shrunk by this factor
-CROP = 40  # stage-2 crop side in full-resolution pixels
+MID_CROP = 48  # stage-2 crop side in half-resolution grey pixels (96 full-resolution pixels)
+CROP = 64  # stage-3 crop side in full-resolution pixels (the tip cap and some of its finger)
 DEFAULT_WEIGHTS = os.path.join(DATA_DIR, "detector_cnn.pt")
 COARSE_RADIUS = 2  # stage-1 soft-argmax window (cells) around the maximum; None: the whole map
-FINE_PASSES = 2  # stage-2 passes, each re-centred on the last answer
+FINE_PASSES = 1  # stage-3 passes, each re-centred on the last answer
 
 
 def _cbr(cin, cout, k=3, s=1, d=1):
@@ -89,10 +96,10 @@ class _Backbone(nn.Module):
     3×3 block), at 1/4 and at 1/8 (two dilated blocks for context).
     """
 
-    def __init__(self, c):
+    def __init__(self, c, in_channels=3):
         super().__init__()
         c1, c2, c3, c4 = c
-        self.stem = _cbr(3, c1, s=2)  # 1/2
+        self.stem = _cbr(in_channels, c1, s=2)  # 1/2
         self.b1 = _cbr(c1, c2) if c2 else nn.Identity()
         self.d2 = _cbr(c2 or c1, c3, s=2)  # 1/4
         self.b2 = _cbr(c3, c3)
@@ -121,9 +128,9 @@ class _TipNet(nn.Module):
 
     stride = 2  # heatmap cell in input pixels
 
-    def __init__(self, channels, n_cls):
+    def __init__(self, channels, n_cls, in_channels=3):
         super().__init__()
-        self.body = _Backbone(channels)
+        self.body = _Backbone(channels, in_channels)
         c1 = self.body.half_channels
         self.up = _cbr(self.body.out_channels, c1, k=1)
         self.skip = nn.Conv2d(c1, c1, 1)
@@ -144,6 +151,13 @@ class CoarseNet(_TipNet):
         super().__init__((16, 16, 32, 48), N_TIPS + 1)
 
 
+class MidNet(_TipNet):
+    """A grey half-resolution ``MID_CROP`` crop -> heatmaps (5, MID_CROP/2, MID_CROP/2) and visibility logits."""
+
+    def __init__(self):
+        super().__init__((16, 16, 32, 48), N_TIPS, in_channels=1)
+
+
 class FineNet(_TipNet):
     """A full-resolution ``CROP`` crop -> heatmaps (5, CROP/2, CROP/2) and visibility logits (5)."""
 
@@ -160,6 +174,16 @@ def coarse_to_full(cell_xy):
 def full_to_coarse(xy):
     s = DOWN * CoarseNet.stride
     return (xy - (s - 1) / 2.0) / s
+
+
+def half_grey(images):
+    """(B, H, W, 3) uint8 RGB -> (B, H/2, W/2) uint8 grey, area-averaged (the mid stage's input)."""
+    b, h, w, _ = images.shape
+    out = np.empty((b, h // 2, w // 2), np.uint8)
+    for i in range(b):
+        out[i] = cv2.resize(cv2.cvtColor(images[i], cv2.COLOR_RGB2GRAY), (w // 2, h // 2),
+                            interpolation=cv2.INTER_AREA)
+    return out
 
 
 def fine_to_crop(cell_xy):
@@ -191,6 +215,20 @@ def shrink(images):
     return out
 
 
+STAGES = {"coarse": CoarseNet, "mid": MidNet, "fine": FineNet}
+
+
+def split_state(state):
+    """A saved state dict (``stage.param`` keys) -> {stage: net with its weights} for the stages present."""
+    nets = {}
+    for name, cls in STAGES.items():
+        sub = {k[len(name) + 1:]: v for k, v in state.items() if k.startswith(name + ".")}
+        if sub:
+            nets[name] = cls()
+            nets[name].load_state_dict(sub)
+    return nets
+
+
 def _fuse(module):
     """Fold every Conv2d+BatchNorm2d pair of ``_cbr`` blocks (eval mode, in place)."""
     for name, child in module.named_children():
@@ -208,13 +246,20 @@ def _to_tensor(batch_hwc):
 class CNNDetector:
     """Coarse-to-fine CNN fingertip detector (see the module docstring)."""
 
-    def __init__(self, coarse, fine, threads=None, coarse_radius=COARSE_RADIUS, fine_passes=FINE_PASSES):
+    def __init__(self, coarse, mid, fine, threads=None, coarse_radius=COARSE_RADIUS, fine_passes=FINE_PASSES):
         self.coarse = _fuse(coarse.eval())
+        self.mid = None if mid is None else _fuse(mid.eval())
         self.fine = _fuse(fine.eval())
         self.coarse_radius = coarse_radius
         self.fine_passes = int(fine_passes)
-        for p in list(self.coarse.parameters()) + list(self.fine.parameters()):
-            p.requires_grad_(False)
+        for net in (self.coarse, self.mid, self.fine):
+            if net is None:
+                continue
+            # NHWC convolutions: about a quarter faster on the CPU for these small maps, and the
+            # (H, W, 3) images arrive in that layout anyway
+            net.to(memory_format=torch.channels_last)
+            for p in net.parameters():
+                p.requires_grad_(False)
         self.threads = threads
 
     @classmethod
@@ -224,10 +269,10 @@ class CNNDetector:
         if not os.path.exists(path):
             raise FileNotFoundError(f"no CNN detector weights at {path}: run tools/train_detector.py")
         state = torch.load(path, map_location="cpu", weights_only=True)
-        coarse, fine = CoarseNet(), FineNet()
-        coarse.load_state_dict({k[7:]: v for k, v in state.items() if k.startswith("coarse.")})
-        fine.load_state_dict({k[5:]: v for k, v in state.items() if k.startswith("fine.")})
-        return cls(coarse, fine, threads=threads, **options)
+        nets = split_state(state)
+        if "coarse" not in nets or "fine" not in nets:
+            raise ValueError(f"{path}: no coarse and fine stage weights")
+        return cls(nets["coarse"], nets.get("mid"), nets["fine"], threads=threads, **options)
 
     @torch.inference_mode()
     def detect(self, images):
@@ -243,15 +288,37 @@ class CNNDetector:
         vis_coarse = cls[:, :N_TIPS].numpy()
         conf = np.zeros((b, N_TIPS))
         idx = np.flatnonzero(hand)
+        if len(idx) and self.mid is not None:
+            xy[idx] = self._mid(imgs[idx], xy[idx])
         if len(idx):
+            logit = vis_coarse[idx]
             for _ in range(self.fine_passes):
                 fxy, fvis = self._refine(imgs, idx, xy[idx], w, h)
                 xy[idx] = fxy
-            conf[idx] = 1.0 / (1.0 + np.exp(-0.5 * (vis_coarse[idx] + fvis)))
+            if self.fine_passes:  # the fine stage's visibility opinion counts as much as the coarse one's
+                logit = 0.5 * (logit + fvis)
+            conf[idx] = 1.0 / (1.0 + np.exp(-logit))
         return Detections(xy=xy, confidence=conf, hand=hand)
 
+    def _mid(self, imgs, xy):
+        """Stage 2 on grey half-resolution crops around ``xy`` (n, 5, 2) of ``imgs`` (n, H, W, 3)."""
+        grey = half_grey(imgs)
+        n, hh, hw = grey.shape
+        c = (xy - 0.5) / 2.0  # full -> half-resolution pixels
+        orig = crop_origins(c, hw, hh, MID_CROP)
+        crops = np.empty((n, N_TIPS, MID_CROP, MID_CROP), np.uint8)
+        for j in range(n):
+            for k in range(N_TIPS):
+                x0, y0 = orig[j, k]
+                crops[j, k] = grey[j, y0:y0 + MID_CROP, x0:x0 + MID_CROP]
+        mh, _ = self.mid(torch.from_numpy(crops.reshape(-1, 1, MID_CROP, MID_CROP)).float())
+        mh = mh.reshape(n, N_TIPS, N_TIPS, *mh.shape[-2:])
+        own = torch.diagonal(mh, dim1=1, dim2=2).permute(0, 3, 1, 2)
+        half_xy = fine_to_crop(soft_argmax(own)).numpy().astype(np.float64) + orig
+        return half_xy * 2.0 + 0.5
+
     def _refine(self, imgs, idx, xy, w, h):
-        """One stage-2 pass on crops centred on ``xy`` (n, 5, 2) of images ``idx``: new xy, visibility logits."""
+        """One stage-3 pass on crops centred on ``xy`` (n, 5, 2) of images ``idx``: new xy, visibility logits."""
         orig = crop_origins(xy, w, h)  # (n, 5, 2)
         crops = np.empty((len(idx), N_TIPS, CROP, CROP, 3), np.uint8)
         for j, i in enumerate(idx):

@@ -2,15 +2,20 @@
 
 One *scene* draws a posture (random coupled or free postures, or a named
 gesture with noise), a palm placement around the default palm pose
-(translation a few centimetres, rotation some tens of degrees), and a render
-style (background kind, lighting, skin tone, noise, blur).  A fraction of the
-scenes has no hand at all (the hand is placed behind the camera, so only the
-background is drawn) to teach the "no hand" answer.
+(translation a few centimetres, rotation some tens of degrees) and the hand's
+appearance (skin tone, light, shading).  The hand is rendered on a plain
+background and composited (by the renderer's segment ids) over a background
+drawn from a :class:`BackgroundPool` (the renderer's noise textures and
+clutter, flipped, shifted and channel-swapped; plain colours; gradients), then
+blurred and noised at random.  A fraction of the scenes has no hand at all
+(the hand is placed behind the camera) to teach the "no hand" answer.  Tip
+labels and visibility are those of :func:`grefit.synth.render_stereo`.
 
 :func:`render_dataset` renders scenes once and keeps, per image, only what the
-detectors train on: the whole image shrunk for the coarse CNN stage, colour
-crops around each true tip at full resolution for the fine CNN stage, grey
-crops at half resolution for the LLM's middle level, and the labels.  The
+detectors train on: the whole image shrunk to 1/8 (coarse CNN stage, LLM
+level 0), colour crops around each true tip at full resolution (fine CNN
+stage, LLM level 2), grey crops at half resolution (mid CNN stage, LLM level
+1), and the labels.  The
 arrays go to a cache folder (``/tmp`` by default) as ``.npy`` files that are
 memory-mapped when read back.
 """
@@ -30,7 +35,7 @@ from .cnn import DOWN, shrink
 __all__ = ["SceneSampler", "BackgroundPool", "composite", "tip_labels", "render_dataset", "load_dataset",
            "render_scene", "BIG", "HALF_BIG", "CACHE_ROOT"]
 
-BIG = 72  # full-resolution colour crop kept around each true tip (fine CNN, finest LLM level)
+BIG = 96  # full-resolution colour crop kept around each true tip (fine CNN, finest LLM level)
 HALF_BIG = 72  # half-resolution grey crop around each true tip (middle LLM level)
 CACHE_ROOT = os.environ.get("GREFIT_DETECT_CACHE", "/tmp/grefit_detect_cache")
 CACHE_VERSION = 2
@@ -193,7 +198,7 @@ def _crop(img, center, size):
 
 
 def _cache_dir(n, seed, root, n_backgrounds):
-    spec = {"n": n, "seed": seed, "v": CACHE_VERSION}
+    spec = {"n": n, "seed": seed, "v": CACHE_VERSION, "big": BIG, "half_big": HALF_BIG}
     if n_backgrounds != N_BACKGROUNDS:
         spec["bg"] = n_backgrounds
     key = json.dumps(spec, sort_keys=True)

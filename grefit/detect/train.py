@@ -20,10 +20,17 @@ import numpy as np
 import torch
 from torch import nn
 
-from .cnn import CROP, CoarseNet, FineNet, crop_to_fine, fine_to_crop, full_to_coarse, coarse_to_full, soft_argmax
-from .data import BIG
+from .cnn import (CROP, MID_CROP, CoarseNet, FineNet, MidNet, coarse_to_full, crop_to_fine, fine_to_crop,
+                  full_to_coarse, soft_argmax)
+from .data import BIG, HALF_BIG
 
-__all__ = ["train_coarse", "train_fine", "coarse_errors", "heatmap_loss", "jitter_crops"]
+__all__ = ["train_coarse", "train_fine", "coarse_errors", "fine_errors", "heatmap_loss", "jitter_crops", "LEVELS"]
+
+# crop levels: stored crops, their origins, pixel size in full-resolution pixels, crop side, net
+LEVELS = {
+    "mid": ("half", "half_org", 2.0, MID_CROP, HALF_BIG, MidNet),
+    "fine": ("crops", "crop_org", 1.0, CROP, BIG, FineNet),
+}
 
 OCCLUDED_WEIGHT = 0.3  # coordinate-loss weight of a tip hidden behind the hand (stage 1)
 
@@ -53,7 +60,7 @@ def _augment(x, gen):
     """Colour, brightness, contrast and noise jitter on a float (N, 3, H, W) batch in [0, 255]."""
     n = x.shape[0]
     gain = 1.0 + 0.25 * (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1)
-    tint = 1.0 + 0.08 * (torch.rand(n, 3, 1, 1, generator=gen) * 2 - 1)
+    tint = 1.0 + 0.08 * (torch.rand(n, x.shape[1], 1, 1, generator=gen) * 2 - 1)
     bias = 25.0 * (torch.rand(n, 1, 1, 1, generator=gen) * 2 - 1)
     mean = x.mean((1, 2, 3), keepdim=True)
     x = (x - mean) * gain * tint + mean + bias
@@ -159,23 +166,35 @@ def coarse_errors(net, ds, idx, batch=64):
     return err, np.asarray(ds["visible"][idx], bool)
 
 
-def jitter_crops(ds, pairs, offsets, size=CROP):
-    """Crops of ``size`` from the stored tip crops for (image, tip) ``pairs`` (n, 2).
+def jitter_crops(ds, pairs, offsets, level="fine"):
+    """Crops of a level (``LEVELS``) from the stored tip crops for (image, tip) ``pairs`` (n, 2).
 
-    The crop is centred on the true tip plus ``offsets`` (n, 2) pixels, kept
-    inside the stored crop (itself inside the image, as at detection time).
-    Returns (crops (n, size, size, 3) uint8, tip position in the crop (n, 2)).
+    The crop is centred on the true tip plus ``offsets`` (n, 2) full-resolution
+    pixels, kept inside the stored crop (itself inside the image, as at
+    detection time).  Returns (crops (n, size, size[, 3]) uint8, tip position
+    in the crop (n, 2) in the level's pixels).
     """
+    store, org_key, scale, size, big, _ = LEVELS[level]
     i, k = pairs[:, 0], pairs[:, 1]
-    tips = np.asarray(ds["tips"])[i, k].astype(np.float64)
-    org = np.asarray(ds["crop_org"])[i, k].astype(np.float64)
-    centre = tips + offsets - org  # in stored-crop pixels
-    o = np.clip(np.rint(centre - size / 2.0), 0, BIG - size).astype(np.int64)
+    tips = (np.asarray(ds["tips"])[i, k].astype(np.float64) - (scale - 1) / 2.0) / scale
+    org = np.asarray(ds[org_key])[i, k].astype(np.float64)
+    centre = tips + np.asarray(offsets) / scale - org  # in stored-crop pixels
+    o = np.clip(np.rint(centre - size / 2.0), 0, big - size).astype(np.int64)
     ar = np.arange(size)
     ys = (o[:, 1][:, None] + ar)[:, :, None]
     xs = (o[:, 0][:, None] + ar)[:, None, :]
-    crops = ds["crops"][i[:, None, None], k[:, None, None], ys, xs]
+    crops = ds[store][i[:, None, None], k[:, None, None], ys, xs]
     return crops, tips - org - o
+
+
+def _as_input(crops):
+    x = torch.from_numpy(np.ascontiguousarray(crops)).float()
+    return x[:, None] if x.ndim == 3 else x.permute(0, 3, 1, 2)
+
+
+def _offset_limit(level):
+    _, _, scale, size, _, _ = LEVELS[level]
+    return scale * (size / 2.0 - 4.0)
 
 
 def _draw_offsets(rng, n, err_pool):
@@ -203,27 +222,30 @@ def _own_maps(heat, k):
 
 
 def train_fine(ds, train_idx, err_pool=None, epochs=6, batch=128, lr=3e-3, seed=0, log=None, max_steps=None,
-               net=None):
-    """Train stage 2 on jittered tip crops of the images ``train_idx``; returns (net, per-epoch losses).
+               net=None, level="fine"):
+    """Train a crop stage (``level`` "mid" or "fine") on jittered tip crops of the images ``train_idx``.
 
-    ``err_pool`` (m, 2): stage-1 errors in pixels to draw the crop displacements from.
+    ``err_pool`` (m, 2): the previous stage's errors in full-resolution pixels
+    to draw the crop displacements from.  Returns (net, per-epoch losses).
     """
+    store = LEVELS[level][0]
+    limit = _offset_limit(level)
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed + 1)
     rng = np.random.default_rng(seed + 1)
-    net = FineNet() if net is None else net
+    net = LEVELS[level][5]() if net is None else net
     # materialise the arrays that crops are cut from (memory-mapped on disk otherwise)
     ds = dict(ds)
-    ds["crops"] = np.asarray(ds["crops"])
+    ds[store] = np.asarray(ds[store])
     vis_all = np.asarray(ds["visible"], bool)
     pairs = _tip_pairs(ds, train_idx)
     order = _epoch_order(rng, pairs)
 
     def batch_loss(ep, j):
         pb = order(ep)[j * batch:(j + 1) * batch]
-        off = np.clip(_draw_offsets(rng, len(pb), err_pool), -(CROP / 2 - 4), CROP / 2 - 4)
-        crops, txy = jitter_crops(ds, pb, off)
-        x = _augment(torch.from_numpy(crops).permute(0, 3, 1, 2).float(), gen)
+        off = np.clip(_draw_offsets(rng, len(pb), err_pool), -limit, limit)
+        crops, txy = jitter_crops(ds, pb, off, level)
+        x = _augment(_as_input(crops), gen)
         vis = torch.from_numpy(vis_all[pb[:, 0], pb[:, 1]].astype(np.float32))
         heat, cls = net(x)
         tgt = torch.from_numpy(crop_to_fine(txy).astype(np.float32))[:, None]
@@ -231,20 +253,26 @@ def train_fine(ds, train_idx, err_pool=None, epochs=6, batch=128, lr=3e-3, seed=
         vis_loss = nn.functional.binary_cross_entropy_with_logits(cls[torch.arange(len(pb)), pb[:, 1]], vis)
         return loss_xy + 0.3 * vis_loss
 
-    return _run_epochs(net, epochs, max(1, len(pairs) // batch), lr, max_steps, batch_loss, log, "fine")
+    return _run_epochs(net, epochs, max(1, len(pairs) // batch), lr, max_steps, batch_loss, log, level)
 
 
-def fine_errors(net, ds, idx, err_pool, seed=0, batch=256):
-    """Stage-2 errors (pixels) on visible tips of images ``idx`` behind stage-1-like displacements."""
+def fine_errors(net, ds, idx, err_pool, seed=0, batch=256, level="fine"):
+    """A crop stage's errors (full-resolution pixels, (n, 2)) on visible tips of images ``idx``.
+
+    The crops are displaced like the previous stage's errors (``err_pool``).
+    """
     rng = np.random.default_rng(seed + 7)
+    scale = LEVELS[level][2]
+    limit = _offset_limit(level)
     pairs = _tip_pairs(ds, idx, need_visible=True)
     errs = []
+    net.eval()
     with torch.inference_mode():
         for j in range(0, len(pairs), batch):
             pb = pairs[j:j + batch]
-            off = np.clip(_draw_offsets(rng, len(pb), err_pool), -(CROP / 2 - 4), CROP / 2 - 4)
-            crops, txy = jitter_crops(ds, pb, off)
-            heat, _ = net(torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float())
+            off = np.clip(_draw_offsets(rng, len(pb), err_pool), -limit, limit)
+            crops, txy = jitter_crops(ds, pb, off, level)
+            heat, _ = net(_as_input(crops))
             xy = fine_to_crop(soft_argmax(_own_maps(heat, pb[:, 1]))[:, 0].numpy())
-            errs.append(np.linalg.norm(xy - txy, axis=1))
-    return np.concatenate(errs) if errs else np.zeros(0)
+            errs.append((xy - txy) * scale)
+    return np.concatenate(errs) if errs else np.zeros((0, 2))

@@ -31,13 +31,22 @@ def test_rendered_dataset_is_consistent(tiny):
     assert ((rel[vis] >= -0.5) & (rel[vis] <= size - 0.5)).all()
 
 
-def test_jitter_crops_put_the_tip_where_they_say(tiny):
+@pytest.mark.parametrize("level", ["mid", "fine"])
+def test_jitter_crops_put_the_tip_where_they_say(tiny, level):
+    from grefit.detect.train import LEVELS
+
+    size = LEVELS[level][3]
     vis = np.asarray(tiny["visible"])
     pairs = np.argwhere(vis)[:6]
-    crops, txy = jitter_crops(tiny, pairs, np.zeros((len(pairs), 2)), size=40)
-    assert crops.shape == (len(pairs), 40, 40, 3)
-    # centred crops: the tip sits near the middle unless the crop hit a border
-    assert (np.abs(txy - 19.5) <= 20.0).all()
+    crops, txy = jitter_crops(tiny, pairs, np.zeros((len(pairs), 2)), level)
+    assert crops.shape[:3] == (len(pairs), size, size)
+    # centred crops: the tip sits in the middle unless the crop hit a border of the image
+    assert (np.abs(txy - (size - 1) / 2.0) <= size / 2.0).all()
+    # a displacement of the crop moves the tip the other way (where no border intervenes)
+    crops2, txy2 = jitter_crops(tiny, pairs, np.full((len(pairs), 2), 4.0), level)
+    scale = LEVELS[level][2]
+    moved = np.abs(txy - txy2 - 4.0 / scale) < 0.51
+    assert moved.mean() > 0.5
 
 
 def test_coarse_loss_falls(tiny):
@@ -47,11 +56,12 @@ def test_coarse_loss_falls(tiny):
     assert np.mean(hist[-5:]) < 0.8 * np.mean(hist[:3])
 
 
-def test_fine_loss_falls(tiny):
+@pytest.mark.parametrize("level", ["mid", "fine"])
+def test_crop_stage_loss_falls(tiny, level):
     idx = np.arange(12)
     # crops displaced by up to 10 px: the untrained net's answer (the crop centre) is far off
-    pool = np.random.default_rng(0).uniform(-10, 10, (200, 2))
-    _, hist = train_fine(tiny, idx, err_pool=pool, epochs=40, batch=32, lr=3e-3, seed=0, max_steps=40)
+    pool = np.random.default_rng(0).uniform(-10, 10, (200, 2)) * (2.0 if level == "mid" else 1.0)
+    _, hist = train_fine(tiny, idx, err_pool=pool, epochs=40, batch=32, lr=3e-3, seed=0, max_steps=40, level=level)
     assert np.mean(hist[-5:]) < 0.85 * np.mean(hist[:3])
 
 
