@@ -47,8 +47,9 @@ def train_cnn(args, ds, train_idx, val_idx, out, report, log):
     missing = sorted({"coarse", "fine"} - set(stages) - set(have))
     if missing:
         raise SystemExit(f"{path} has no {missing} stage weights: train them (--stages)")
-    if args.resume and not set(stages) <= set(have):
+    if args.resume and not set(stages) - set(args.fresh.split(",")) <= set(have):
         raise SystemExit(f"--resume: {path} lacks some of the stages {stages}")
+    fresh = {s for s in args.fresh.split(",") if s}
     nets = {}
     epochs = {"coarse": args.coarse_epochs, "mid": args.mid_epochs, "fine": args.fine_epochs}
     pool = None
@@ -57,14 +58,14 @@ def train_cnn(args, ds, train_idx, val_idx, out, report, log):
         if stage not in stages and stage not in have:
             continue  # an optional stage (mid) that this model does without
         if stage in stages:
-            init = have[stage] if args.resume else None
+            init = have[stage] if args.resume and stage not in fresh else None
             if stage == "coarse":
                 net, hist = train_coarse(ds, train_idx, epochs=epochs[stage], seed=args.seed, log=log, net=init)
             else:
                 net, hist = train_fine(ds, train_idx, err_pool=pool, epochs=epochs[stage], seed=args.seed, log=log,
                                        level=stage, net=init)
             run = {"seconds": round(time.time() - t0, 1), "epochs": epochs[stage], "loss": hist}
-            if args.resume:  # a further training cycle from the weights there were
+            if init is not None:  # a further training cycle from the weights there were
                 report[stage] = {"runs": report.get(stage, {}).get("runs", [report.get(stage, {})]) + [run]}
             else:
                 report[stage] = run
@@ -96,6 +97,8 @@ def main(argv=None):
                     help="CNN stages to train (default all); the others are kept from the --out weights")
     ap.add_argument("--resume", action="store_true",
                     help="start the --stages from the weights in --out (one more training cycle) instead of afresh")
+    ap.add_argument("--fresh", default="",
+                    help="with --resume: these stages start afresh all the same (e.g. after a change of design)")
     ap.add_argument("--only", choices=("all", "cnn", "llm"), default="all")
     ap.add_argument("--out", default=None, help="output folder (default: the repository's data/)")
     ap.add_argument("--cache", default=None, help="render cache folder (default /tmp/grefit_detect_cache)")

@@ -34,9 +34,11 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 from .common import DATA_DIR, N_TIPS, Detections, as_batch
 
 __all__ = ["CNNDetector", "CoarseNet", "MidNet", "FineNet", "split_state", "MID_CROP", "soft_argmax",
-           "local_soft_argmax", "DOWN", "CROP", "DEFAULT_WEIGHTS", "coarse_to_full", "full_to_coarse"]
+           "local_soft_argmax", "DOWN", "COARSE_DOWN", "COARSE_CELL", "CROP", "DEFAULT_WEIGHTS", "coarse_to_full", "full_to_coarse"]
 
-DOWN = 8  # stage-1 input is the image shrunk by this factor
+DOWN = 8  # the image shrunk by this factor: the LLM's level 0 and the first coarse nets' input
+COARSE_DOWN = 4  # stage-1 input of the current coarse net: the image shrunk by this factor
+COARSE_CELL = 16  # a stage-1 heatmap cell, full-resolution pixels
 MID_CROP = 48  # stage-2 crop side in half-resolution grey pixels (96 full-resolution pixels)
 CROP = 64  # stage-3 crop side in full-resolution pixels (the tip cap and some of its finger)
 DEFAULT_WEIGHTS = os.path.join(DATA_DIR, "detector_cnn.pt")
@@ -112,8 +114,11 @@ class _Backbone(nn.Module):
         self.out_channels = c3
         self.pool_channels = 2 * c4
 
+    normalise = True  # inputs are 0..255 pixel values (False: features of a layer before)
+
     def forward(self, x):
-        x = (x - 128.0) * (1.0 / 64.0)
+        if self.normalise:
+            x = (x - 128.0) * (1.0 / 64.0)
         f1 = self.b1(self.stem(x))
         f2 = self.b2(self.d2(f1))
         f3 = self.b4(self.b3(self.d3(f2)))
@@ -145,10 +150,29 @@ class _TipNet(nn.Module):
 
 
 class CoarseNet(_TipNet):
-    """Whole image at 1/``DOWN`` -> heatmaps (5, H/2, W/2) and logits: visibility (5) and hand (1)."""
+    """Whole image at 1/``down`` -> heatmaps (5, H/16, W/16 of the full image) and logits: visibility (5), hand (1).
 
-    def __init__(self):
-        super().__init__((16, 16, 32, 48), N_TIPS + 1)
+    ``down`` 4 (the default) puts a learned stride-2 layer in front of the
+    backbone, so that it sees the fingers' edges at 1/4 instead of an
+    area-averaged 1/8 image (where a finger is two pixels wide and the fingers
+    are easily confused); ``down`` 8 is the first, cheaper design.
+    """
+
+    def __init__(self, down=COARSE_DOWN):
+        if down not in (4, 8):
+            raise ValueError(f"down must be 4 or 8, got {down!r}")
+        super().__init__((16, 16, 32, 48), N_TIPS + 1, in_channels=3 if down == 8 else 16)
+        self.down = down
+        self.stride = COARSE_CELL // down  # heatmap cell in input pixels
+        self.pre = None
+        if down == 4:
+            self.pre = _cbr(3, 16, s=2)
+            self.body.normalise = False
+
+    def forward(self, x):
+        if self.pre is not None:
+            x = self.pre((x - 128.0) * (1.0 / 64.0))
+        return super().forward(x)
 
 
 class MidNet(_TipNet):
@@ -167,12 +191,12 @@ class FineNet(_TipNet):
 
 def coarse_to_full(cell_xy):
     """Heatmap-cell coordinates of the coarse net -> full-resolution pixels."""
-    s = DOWN * CoarseNet.stride
+    s = COARSE_CELL
     return cell_xy * s + (s - 1) / 2.0
 
 
 def full_to_coarse(xy):
-    s = DOWN * CoarseNet.stride
+    s = COARSE_CELL
     return (xy - (s - 1) / 2.0) / s
 
 
@@ -205,10 +229,10 @@ def crop_origins(xy, width, height, size=CROP):
     return o
 
 
-def shrink(images):
-    """(B, H, W, 3) uint8 -> (B, H/DOWN, W/DOWN, 3) uint8 by area averaging."""
+def shrink(images, down=DOWN):
+    """(B, H, W, 3) uint8 -> (B, H/down, W/down, 3) uint8 by area averaging."""
     b, h, w, _ = images.shape
-    size = (max(1, w // DOWN), max(1, h // DOWN))
+    size = (max(1, w // down), max(1, h // down))
     out = np.empty((b, size[1], size[0], 3), np.uint8)
     for i in range(b):
         out[i] = cv2.resize(images[i], size, interpolation=cv2.INTER_AREA)
@@ -224,7 +248,10 @@ def split_state(state):
     for name, cls in STAGES.items():
         sub = {k[len(name) + 1:]: v for k, v in state.items() if k.startswith(name + ".")}
         if sub:
-            nets[name] = cls()
+            if name == "coarse":  # the design follows from the weights: a learned pre-stem or not
+                nets[name] = cls(down=4 if any(k.startswith("pre.") for k in sub) else 8)
+            else:
+                nets[name] = cls()
             nets[name].load_state_dict(sub)
     return nets
 
@@ -281,7 +308,7 @@ class CNNDetector:
             torch.set_num_threads(self.threads)
         imgs = as_batch(images)
         b, h, w, _ = imgs.shape
-        heat, cls = self.coarse(_to_tensor(shrink(imgs)))
+        heat, cls = self.coarse(_to_tensor(shrink(imgs, self.coarse.down)))
         cell = soft_argmax(heat) if self.coarse_radius is None else local_soft_argmax(heat, self.coarse_radius)
         xy = coarse_to_full(cell).numpy().astype(np.float64)  # (B, 5, 2)
         hand = torch.sigmoid(cls[:, N_TIPS]).numpy() >= 0.5

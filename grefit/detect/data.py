@@ -12,8 +12,8 @@ blurred and noised at random.  A fraction of the scenes has no hand at all
 labels and visibility are those of :func:`grefit.synth.render_stereo`.
 
 :func:`render_dataset` renders scenes once and keeps, per image, only what the
-detectors train on: the whole image shrunk to 1/8 (coarse CNN stage, LLM
-level 0), colour crops around each true tip at full resolution (fine CNN
+detectors train on: the whole image shrunk to 1/4 (coarse CNN stage) and to
+1/8 (LLM level 0, the first coarse design), colour crops around each true tip at full resolution (fine CNN
 stage, LLM level 2), grey crops at half resolution (mid CNN stage, LLM level
 1), and the labels.  The
 arrays go to a cache folder (``/tmp`` by default) as ``.npy`` files that are
@@ -30,7 +30,7 @@ import time
 import cv2
 import numpy as np
 
-from .cnn import DOWN, shrink
+from .cnn import COARSE_DOWN, DOWN, shrink
 
 __all__ = ["SceneSampler", "BackgroundPool", "composite", "tip_labels", "render_dataset", "load_dataset",
            "render_scene", "BIG", "HALF_BIG", "CACHE_ROOT"]
@@ -38,7 +38,7 @@ __all__ = ["SceneSampler", "BackgroundPool", "composite", "tip_labels", "render_
 BIG = 96  # full-resolution colour crop kept around each true tip (fine CNN, finest LLM level)
 HALF_BIG = 72  # half-resolution grey crop around each true tip (middle LLM level)
 CACHE_ROOT = os.environ.get("GREFIT_DETECT_CACHE", "/tmp/grefit_detect_cache")
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 N_BACKGROUNDS = 48
 
 
@@ -227,6 +227,7 @@ def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_B
         return np.lib.format.open_memmap(os.path.join(folder, name + ".npy"), mode="w+", dtype=dtype, shape=shape)
 
     small = mm("small", (n, sh, sw, 3), np.uint8)
+    quarter = mm("quarter", (n, h // COARSE_DOWN, w // COARSE_DOWN, 3), np.uint8)
     crops = mm("crops", (n, 5, BIG, BIG, 3), np.uint8)
     crop_org = mm("crop_org", (n, 5, 2), np.int32)
     half = mm("half", (n, 5, HALF_BIG, HALF_BIG), np.uint8)
@@ -239,6 +240,7 @@ def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_B
         img, px, vis, has_hand = render_scene(sampler, rng, rig, renderer, backgrounds)
         no_hand = not has_hand
         small[i] = shrink(img[None])[0]
+        quarter[i] = shrink(img[None], COARSE_DOWN)[0]
         inside = np.all(np.isfinite(px), 1) & (px[:, 0] > -0.5) & (px[:, 0] < w - 0.5) & (px[:, 1] > -0.5) & (px[:, 1] < h - 0.5)
         grey_half = cv2.resize(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
         for k in range(5):
@@ -250,7 +252,7 @@ def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_B
         hand[i] = not no_hand
         if log is not None and (i + 1) % 500 == 0:
             log(f"rendered {i + 1}/{n} ({(time.time() - t0) / (i + 1) * 1000:.1f} ms each)")
-    for a in (small, crops, crop_org, half, half_org, tips, visible, hand):
+    for a in (small, quarter, crops, crop_org, half, half_org, tips, visible, hand):
         a.flush()
     with open(os.path.join(folder, "done.json"), "w") as f:
         json.dump({"n": n, "seed": seed, "seconds": time.time() - t0, "image_size": [w, h]}, f)
@@ -260,7 +262,7 @@ def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_B
 def load_dataset(folder):
     """The arrays of a cached dataset, memory-mapped, as a dict."""
     out = {}
-    for name in ("small", "crops", "crop_org", "half", "half_org", "tips", "visible", "hand"):
+    for name in ("small", "quarter", "crops", "crop_org", "half", "half_org", "tips", "visible", "hand"):
         out[name] = np.load(os.path.join(folder, name + ".npy"), mmap_mode="r")
     with open(os.path.join(folder, "done.json")) as f:
         out["meta"] = json.load(f)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .cnn import (CROP, MID_CROP, CoarseNet, FineNet, MidNet, coarse_to_full, crop_to_fine, fine_to_crop,
+from .cnn import (COARSE_DOWN, CROP, MID_CROP, CoarseNet, FineNet, MidNet, coarse_to_full, crop_to_fine, fine_to_crop,
                   full_to_coarse, soft_argmax)
 from .data import BIG, HALF_BIG
 
@@ -130,13 +130,16 @@ def _epoch_order(rng, items):
 
 
 def train_coarse(ds, train_idx, epochs=10, batch=32, lr=3e-3, seed=0, log=None, max_steps=None, net=None):
-    """Train stage 1 on ``ds["small"][train_idx]``; returns (net, list of per-epoch mean losses)."""
+    """Train stage 1 on the shrunk images ``train_idx`` (``ds["quarter"]``, or ``ds["small"]`` for a 1/8 net).
+
+    Returns (net, list of per-epoch mean losses).
+    """
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     order = _epoch_order(np.random.default_rng(seed), np.asarray(train_idx))
     net = CoarseNet() if net is None else net
     bce = nn.BCEWithLogitsLoss()
-    small = ds["small"]
+    small = ds["quarter"] if net.down == COARSE_DOWN else ds["small"]
 
     def batch_loss(ep, j):
         idx = np.sort(order(ep)[j * batch:(j + 1) * batch])
@@ -156,10 +159,11 @@ def train_coarse(ds, train_idx, epochs=10, batch=32, lr=3e-3, seed=0, log=None, 
 def coarse_errors(net, ds, idx, batch=64):
     """Stage-1 full-resolution tip positions minus truth, for ``idx`` -> ((n, 5, 2) errors, (n, 5) visible)."""
     net.eval()
+    small = ds["quarter"] if net.down == COARSE_DOWN else ds["small"]
     out = []
     for j in range(0, len(idx), batch):
         b = idx[j:j + batch]
-        x = torch.from_numpy(np.asarray(ds["small"][b])).permute(0, 3, 1, 2).float()
+        x = torch.from_numpy(np.asarray(small[b])).permute(0, 3, 1, 2).float()
         heat, _ = net(x)
         out.append(coarse_to_full(soft_argmax(heat)).numpy() - np.asarray(ds["tips"][b]))
     err = np.concatenate(out) if out else np.zeros((0, 5, 2))
