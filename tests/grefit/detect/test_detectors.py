@@ -99,3 +99,14 @@ def test_llm_finds_the_hand(llm, rendered):
     for j, (_, label) in enumerate(rendered):
         err = np.linalg.norm(d.xy[j] - label["pixels_left"], axis=1)[label["visible"]]
         assert np.median(err) < 40.0, err
+
+
+def test_without_fine_pass_the_mid_stage_still_finds_tips(rendered):
+    # fine_passes=0 stops after the mid stage; its answer is coarser but must still be on the tips
+    det = CNNDetector.load(threads=2, fine_passes=0)
+    imgs = np.stack([im for im, _ in rendered])
+    d = det.detect(imgs)
+    assert d.hand.all() and ((d.confidence >= 0) & (d.confidence <= 1)).all()
+    for j, (_, label) in enumerate(rendered):
+        err = np.linalg.norm(d.xy[j] - label["pixels_left"], axis=1)[label["visible"]]
+        assert np.median(err) < 4.0, err
