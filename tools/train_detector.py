@@ -47,9 +47,9 @@ def train_cnn(args, ds, train_idx, val_idx, out, report, log):
     missing = sorted({"coarse", "fine"} - set(stages) - set(have))
     if missing:
         raise SystemExit(f"{path} has no {missing} stage weights: train them (--stages)")
-    if args.resume and not set(stages) - set(args.fresh.split(",")) <= set(have):
-        raise SystemExit(f"--resume: {path} lacks some of the stages {stages}")
     fresh = {s for s in args.fresh.split(",") if s}
+    if args.resume and not set(stages) - fresh <= set(have):
+        raise SystemExit(f"--resume: {path} lacks some of the stages {stages}")
     nets = {}
     epochs = {"coarse": args.coarse_epochs, "mid": args.mid_epochs, "fine": args.fine_epochs}
     pool = None

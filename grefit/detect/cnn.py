@@ -1,9 +1,10 @@
 """The CNN fingertip detector: coarse to fine, with sub-pixel soft-argmax.
 
-Stage 1 (``CoarseNet``) sees the whole image at an eighth of its resolution
-(80×60 for 640×480): it says whether a hand is there, gives each tip's
-visibility and a heatmap per tip (one cell = 16 full-resolution pixels) whose
-soft-argmax is the coarse tip position.
+Stage 1 (``CoarseNet``) sees the whole image at a quarter of its resolution
+(160×120 for 640×480; weights of the first design: an eighth): it says
+whether a hand is there, gives each tip's visibility and a heatmap per tip
+(one cell = 16 full-resolution pixels) whose soft-argmax is the coarse tip
+position.
 
 Stage 2 (``MidNet``, optional: used when the weights hold it) sees a grey
 half-resolution crop (``MID_CROP`` pixels, twice that in the image) round
@@ -333,28 +334,39 @@ class CNNDetector:
         n, hh, hw = grey.shape
         c = (xy - 0.5) / 2.0  # full -> half-resolution pixels
         orig = crop_origins(c, hw, hh, MID_CROP)
-        crops = np.empty((n, N_TIPS, MID_CROP, MID_CROP), np.uint8)
-        for j in range(n):
-            for k in range(N_TIPS):
-                x0, y0 = orig[j, k]
-                crops[j, k] = grey[j, y0:y0 + MID_CROP, x0:x0 + MID_CROP]
+        crops = _cut_crops(grey, np.arange(n), orig, MID_CROP)
         mh, _ = self.mid(torch.from_numpy(crops.reshape(-1, 1, MID_CROP, MID_CROP)).float())
-        mh = mh.reshape(n, N_TIPS, N_TIPS, *mh.shape[-2:])
-        own = torch.diagonal(mh, dim1=1, dim2=2).permute(0, 3, 1, 2)
-        half_xy = fine_to_crop(soft_argmax(own)).numpy().astype(np.float64) + orig
-        return half_xy * 2.0 + 0.5
+        return _own_tips(mh, orig) * 2.0 + 0.5
 
     def _refine(self, imgs, idx, xy, w, h):
         """One stage-3 pass on crops centred on ``xy`` (n, 5, 2) of images ``idx``: new xy, visibility logits."""
         orig = crop_origins(xy, w, h)  # (n, 5, 2)
-        crops = np.empty((len(idx), N_TIPS, CROP, CROP, 3), np.uint8)
-        for j, i in enumerate(idx):
-            for k in range(N_TIPS):
-                x0, y0 = orig[j, k]
-                crops[j, k] = imgs[i, y0:y0 + CROP, x0:x0 + CROP]
+        crops = _cut_crops(imgs, idx, orig, CROP)
         fh, fcls = self.fine(_to_tensor(crops.reshape(-1, CROP, CROP, 3)))
-        fh = fh.reshape(len(idx), N_TIPS, N_TIPS, *fh.shape[-2:])
-        own = torch.diagonal(fh, dim1=1, dim2=2).permute(0, 3, 1, 2)  # (n, 5, h, w): each crop's own finger
-        fxy = fine_to_crop(soft_argmax(own)).numpy().astype(np.float64) + orig
         fvis = torch.diagonal(fcls.reshape(len(idx), N_TIPS, N_TIPS), dim1=1, dim2=2).numpy()
-        return fxy, fvis
+        return _own_tips(fh, orig), fvis
+
+
+def _cut_crops(images, rows, orig, size):
+    """Square crops ``size`` at ``orig`` (n, 5, 2) of ``images[rows]`` -> (n, 5, size, size[, C]) uint8.
+
+    ``rows`` picks the images without copying the whole batch.
+    """
+    crops = np.empty((len(rows), N_TIPS, size, size) + images.shape[3:], np.uint8)
+    for j, i in enumerate(rows):
+        for k in range(N_TIPS):
+            x0, y0 = orig[j, k]
+            crops[j, k] = images[i, y0:y0 + size, x0:x0 + size]
+    return crops
+
+
+def _own_tips(heat, orig):
+    """Heatmaps (n·5, 5, h, w) of the crops at ``orig`` (n, 5, 2) -> each crop's own finger's tip (n, 5, 2).
+
+    Crop ``(j, k)`` was cut round finger ``k``: its channel ``k`` holds that
+    finger's tip; the answer is in the pixels the crops were cut from.
+    """
+    n = orig.shape[0]
+    heat = heat.reshape(n, N_TIPS, N_TIPS, *heat.shape[-2:])
+    own = torch.diagonal(heat, dim1=1, dim2=2).permute(0, 3, 1, 2)  # (n, 5, h, w)
+    return fine_to_crop(soft_argmax(own)).numpy().astype(np.float64) + orig

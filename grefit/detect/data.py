@@ -13,9 +13,9 @@ labels and visibility are those of :func:`grefit.synth.render_stereo`.
 
 :func:`render_dataset` renders scenes once and keeps, per image, only what the
 detectors train on: the whole image shrunk to 1/4 (coarse CNN stage) and to
-1/8 (LLM level 0, the first coarse design), colour crops around each true tip at full resolution (fine CNN
-stage, LLM level 2), grey crops at half resolution (mid CNN stage, LLM level
-1), and the labels.  The
+1/8 (LLM level 0, the first coarse design), colour crops around each true tip
+at full resolution (fine CNN stage, LLM level 2), grey crops at half
+resolution (mid CNN stage, LLM level 1), and the labels.  The
 arrays go to a cache folder (``/tmp`` by default) as ``.npy`` files that are
 memory-mapped when read back.
 """
@@ -30,7 +30,7 @@ import time
 import cv2
 import numpy as np
 
-from .cnn import COARSE_DOWN, DOWN, shrink
+from .cnn import COARSE_DOWN, DOWN, half_grey, shrink
 
 __all__ = ["SceneSampler", "BackgroundPool", "composite", "tip_labels", "render_dataset", "load_dataset",
            "render_scene", "BIG", "HALF_BIG", "CACHE_ROOT"]
@@ -242,7 +242,7 @@ def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_B
         small[i] = shrink(img[None])[0]
         quarter[i] = shrink(img[None], COARSE_DOWN)[0]
         inside = np.all(np.isfinite(px), 1) & (px[:, 0] > -0.5) & (px[:, 0] < w - 0.5) & (px[:, 1] > -0.5) & (px[:, 1] < h - 0.5)
-        grey_half = cv2.resize(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        grey_half = half_grey(img[None])[0]  # exactly the mid stage's input at detection time
         for k in range(5):
             c = px[k] if (inside[k] and not no_hand) else np.array([w / 2, h / 2])
             crops[i, k], crop_org[i, k] = _crop(img, c, BIG)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -24,12 +25,23 @@ from .cnn import (COARSE_DOWN, CROP, MID_CROP, CoarseNet, FineNet, MidNet, coars
                   full_to_coarse, soft_argmax)
 from .data import BIG, HALF_BIG
 
-__all__ = ["train_coarse", "train_fine", "coarse_errors", "fine_errors", "heatmap_loss", "jitter_crops", "LEVELS"]
+__all__ = ["train_coarse", "train_fine", "coarse_errors", "fine_errors", "heatmap_loss", "jitter_crops", "LEVELS",
+           "CropLevel"]
 
-# crop levels: stored crops, their origins, pixel size in full-resolution pixels, crop side, net
+class CropLevel(NamedTuple):
+    """A crop stage's data: where its crops are stored and how it cuts them."""
+
+    store: str  # dataset array of the stored crops round each true tip
+    origin: str  # dataset array of those crops' origins in the (scaled) image
+    scale: float  # one pixel of the level in full-resolution pixels
+    size: int  # side of the crop the net sees
+    stored: int  # side of the stored crop
+    net: type  # the stage's network class
+
+
 LEVELS = {
-    "mid": ("half", "half_org", 2.0, MID_CROP, HALF_BIG, MidNet),
-    "fine": ("crops", "crop_org", 1.0, CROP, BIG, FineNet),
+    "mid": CropLevel("half", "half_org", 2.0, MID_CROP, HALF_BIG, MidNet),
+    "fine": CropLevel("crops", "crop_org", 1.0, CROP, BIG, FineNet),
 }
 
 OCCLUDED_WEIGHT = 0.3  # coordinate-loss weight of a tip hidden behind the hand (stage 1)
@@ -178,16 +190,17 @@ def jitter_crops(ds, pairs, offsets, level="fine"):
     detection time).  Returns (crops (n, size, size[, 3]) uint8, tip position
     in the crop (n, 2) in the level's pixels).
     """
-    store, org_key, scale, size, big, _ = LEVELS[level]
+    lv = LEVELS[level]
+    size = lv.size
     i, k = pairs[:, 0], pairs[:, 1]
-    tips = (np.asarray(ds["tips"])[i, k].astype(np.float64) - (scale - 1) / 2.0) / scale
-    org = np.asarray(ds[org_key])[i, k].astype(np.float64)
-    centre = tips + np.asarray(offsets) / scale - org  # in stored-crop pixels
-    o = np.clip(np.rint(centre - size / 2.0), 0, big - size).astype(np.int64)
+    tips = (np.asarray(ds["tips"])[i, k].astype(np.float64) - (lv.scale - 1) / 2.0) / lv.scale
+    org = np.asarray(ds[lv.origin])[i, k].astype(np.float64)
+    centre = tips + np.asarray(offsets) / lv.scale - org  # in stored-crop pixels
+    o = np.clip(np.rint(centre - size / 2.0), 0, lv.stored - size).astype(np.int64)
     ar = np.arange(size)
     ys = (o[:, 1][:, None] + ar)[:, :, None]
     xs = (o[:, 0][:, None] + ar)[:, None, :]
-    crops = ds[store][i[:, None, None], k[:, None, None], ys, xs]
+    crops = ds[lv.store][i[:, None, None], k[:, None, None], ys, xs]
     return crops, tips - org - o
 
 
@@ -197,8 +210,8 @@ def _as_input(crops):
 
 
 def _offset_limit(level):
-    _, _, scale, size, _, _ = LEVELS[level]
-    return scale * (size / 2.0 - 4.0)
+    lv = LEVELS[level]
+    return lv.scale * (lv.size / 2.0 - 4.0)
 
 
 def _draw_offsets(rng, n, err_pool):
@@ -232,12 +245,12 @@ def train_fine(ds, train_idx, err_pool=None, epochs=6, batch=128, lr=3e-3, seed=
     ``err_pool`` (m, 2): the previous stage's errors in full-resolution pixels
     to draw the crop displacements from.  Returns (net, per-epoch losses).
     """
-    store = LEVELS[level][0]
+    store = LEVELS[level].store
     limit = _offset_limit(level)
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed + 1)
     rng = np.random.default_rng(seed + 1)
-    net = LEVELS[level][5]() if net is None else net
+    net = LEVELS[level].net() if net is None else net
     # materialise the arrays that crops are cut from (memory-mapped on disk otherwise)
     ds = dict(ds)
     ds[store] = np.asarray(ds[store])
@@ -266,7 +279,7 @@ def fine_errors(net, ds, idx, err_pool, seed=0, batch=256, level="fine"):
     The crops are displaced like the previous stage's errors (``err_pool``).
     """
     rng = np.random.default_rng(seed + 7)
-    scale = LEVELS[level][2]
+    scale = LEVELS[level].scale
     limit = _offset_limit(level)
     pairs = _tip_pairs(ds, idx, need_visible=True)
     errs = []

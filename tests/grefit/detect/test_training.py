@@ -35,7 +35,7 @@ def test_rendered_dataset_is_consistent(tiny):
 def test_jitter_crops_put_the_tip_where_they_say(tiny, level):
     from grefit.detect.train import LEVELS
 
-    size = LEVELS[level][3]
+    size = LEVELS[level].size
     vis = np.asarray(tiny["visible"])
     pairs = np.argwhere(vis)[:6]
     crops, txy = jitter_crops(tiny, pairs, np.zeros((len(pairs), 2)), level)
@@ -44,7 +44,7 @@ def test_jitter_crops_put_the_tip_where_they_say(tiny, level):
     assert (np.abs(txy - (size - 1) / 2.0) <= size / 2.0).all()
     # a displacement of the crop moves the tip the other way (where no border intervenes)
     crops2, txy2 = jitter_crops(tiny, pairs, np.full((len(pairs), 2), 4.0), level)
-    scale = LEVELS[level][2]
+    scale = LEVELS[level].scale
     moved = np.abs(txy - txy2 - 4.0 / scale) < 0.51
     assert moved.mean() > 0.5
 
