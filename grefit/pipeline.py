@@ -272,9 +272,13 @@ class Pipeline:
             model_cam = to_camera(self.posture.fingertips(angles), self.palm_pose)
             pix = {}
             for view, images in (("left", lefts), ("right", rights)):
-                synth = np.stack([self._renderer.render(a, self.rig, view, self.palm_pose).rgb for a in angles])
                 p_model = self.rig.project(model_cam.reshape(-1, 3), view).reshape(B, 5, 2)
-                shift, score = _align(images, synth, p_model, ok)
+                # only the tips' neighbourhoods are compared: render just the box round them
+                windows = [_tip_window(p_model[b], ok[b], self.rig.image_size) for b in range(B)]
+                synth = [None if win is None else self._renderer.render(a, self.rig, view, self.palm_pose,
+                                                                         window=win, depth=False).rgb
+                         for a, win in zip(angles, windows)]
+                shift, score = _align(images, synth, p_model, ok, [win and win[:2] for win in windows])
                 ok = ok & (score >= REFINE_MIN_SCORE)
                 if rnd == self.refine - 1 and self.refine > 1:
                     # by the last round the estimate has converged onto the image, or it never will
@@ -374,14 +378,30 @@ class Pipeline:
         return FrameResults(frames, res.angles_deg, tips_cam, conf, found, hand_seen, measured, xy, res.residual)
 
 
-def _align(images, synth, p_model, mask, half=REFINE_HALF, search=REFINE_SEARCH):
+def _tip_window(p_model, mask, image_size, half=REFINE_HALF):
+    """The box (x0, y0, width, height) holding the ``half`` neighbourhoods of the ``mask``ed tips, or None."""
+    p = p_model[mask & np.all(np.isfinite(p_model), axis=1)]
+    if not len(p):
+        return None
+    w, h = image_size
+    lo = np.clip(np.floor(p.min(axis=0)).astype(int) - half - 1, 0, [w - 1, h - 1])
+    hi = np.clip(np.ceil(p.max(axis=0)).astype(int) + half + 2, 1, [w, h])
+    if np.any(hi <= lo):
+        return None
+    return int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1])
+
+
+def _align(images, synth, p_model, mask, origins=None, half=REFINE_HALF, search=REFINE_SEARCH):
     """Where the rendered neighbourhood of each model tip lies in the camera image.
 
     Parameters
     ----------
-    images, synth : (B, H, W, 3) uint8, camera images and renders of one view
+    images : (B, H, W, 3) uint8, camera images of one view
+    synth : (B, H, W, 3) uint8 renders of that view, or a list of B windows of them (None: not rendered)
     p_model : (B, 5, 2) the model tips' pixels in that view
     mask : (B, 5) bool, the tips to align
+    origins : list of B (x0, y0), optional
+        Where each window of ``synth`` starts in the image (default: whole renders).
 
     Returns
     -------
@@ -395,12 +415,16 @@ def _align(images, synth, p_model, mask, half=REFINE_HALF, search=REFINE_SEARCH)
     score = np.full((B, 5), -1.0)
     m = half + search
     for b, f in zip(*np.nonzero(mask)):
-        if not np.all(np.isfinite(p_model[b, f])):
+        if not np.all(np.isfinite(p_model[b, f])) or synth[b] is None:
             continue
         u, v = np.round(p_model[b, f]).astype(int)
         if not (m <= u < W - m and m <= v < H - m):
             continue
-        tmpl = cv2.cvtColor(synth[b, v - half:v + half + 1, u - half:u + half + 1], cv2.COLOR_RGB2GRAY)
+        x0, y0 = (0, 0) if origins is None else origins[b]
+        tmpl = synth[b][v - y0 - half:v - y0 + half + 1, u - x0 - half:u - x0 + half + 1]
+        if tmpl.shape[:2] != (2 * half + 1, 2 * half + 1):
+            continue
+        tmpl = cv2.cvtColor(tmpl, cv2.COLOR_RGB2GRAY)
         if float(tmpl.std()) < 1.0:
             continue
         win = cv2.cvtColor(images[b, v - m:v + m + 1, u - m:u + m + 1], cv2.COLOR_RGB2GRAY)

@@ -189,8 +189,9 @@ class RenderOutput:
     Attributes
     ----------
     rgb : ndarray, shape (H, W, 3) uint8
-    depth : ndarray, shape (H, W) float32
-        Camera ``Z`` in metres; ``inf`` where nothing was drawn.
+    depth : ndarray, shape (H, W) float32, or None
+        Camera ``Z`` in metres; ``inf`` where nothing was drawn (None when
+        not asked for).
     ids : ndarray, shape (H, W) uint8
         Segment id: 0 background, 1 palm, 2–16 phalanges.
     """
@@ -293,13 +294,14 @@ class Renderer:
             self._canvases[size] = _Canvas(self.ctx, size)
         return self._canvases[size]
 
-    def _raster(self, cam_frames, K, size, style):
-        """Draw segment frames (16, 4, 4) (segment -> camera) with pinhole ``K``."""
+    def _raster(self, cam_frames, K, size, style, depth=True):
+        """Draw segment frames (16, 4, 4) (segment -> camera) with pinhole ``K``; depth None unless ``depth``."""
         w, h = size
-        canvas = self._canvas(size)
+        # canvases come in steps of 64 pixels so that windows of many sizes share a few of them
+        canvas = self._canvas((-(-w // 64) * 64, -(-h // 64) * 64))
         canvas.fbo.use()
         self.ctx.viewport = (0, 0, w, h)
-        canvas.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        canvas.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=(0, 0, w, h))
         self.ctx.enable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE)
         self.ctx.front_face = "cw"  # the v-down projection mirrors the winding
         self.prog["model"].write(np.ascontiguousarray(cam_frames.transpose(0, 2, 1), dtype="f4").tobytes())
@@ -310,11 +312,15 @@ class Renderer:
         self.prog["ambient"].value = float(style.ambient)
         self.prog["specular"].value = float(style.specular)
         self.vao.render()
-        rgba = np.frombuffer(canvas.fbo.read(components=4, attachment=0), np.uint8).reshape(h, w, 4)
-        inv_z = np.frombuffer(canvas.fbo.read(components=1, attachment=1, dtype="f4"), np.float32).reshape(h, w)
-        with np.errstate(divide="ignore"):
-            depth = np.reciprocal(inv_z)  # background: 1/0 = inf
-        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB), depth, cv2.extractChannel(rgba, 3)
+        vp = (0, 0, w, h)
+        rgba = np.frombuffer(canvas.fbo.read(viewport=vp, components=4, attachment=0), np.uint8).reshape(h, w, 4)
+        z = None
+        if depth:
+            inv_z = np.frombuffer(canvas.fbo.read(viewport=vp, components=1, attachment=1, dtype="f4"),
+                                  np.float32).reshape(h, w)
+            with np.errstate(divide="ignore"):
+                z = np.reciprocal(inv_z)  # background: 1/0 = inf
+        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB), z, cv2.extractChannel(rgba, 3)
 
     def _distortion_map(self, K, D, size):
         """Pinhole canvas (K', size') and remap tables for a distorted camera."""
@@ -343,7 +349,8 @@ class Renderer:
         return self._backgrounds[key]
 
     # -- public ---------------------------------------------------------------
-    def render_camera(self, angles_deg, K, cam_from_hand, image_size=None, D=None, style=None, rng=None):
+    def render_camera(self, angles_deg, K, cam_from_hand, image_size=None, D=None, style=None, rng=None,
+                      window=None, depth=True):
         """Render the posed hand into an arbitrary camera.
 
         Parameters
@@ -361,6 +368,16 @@ class Renderer:
         style : RenderStyle, optional
         rng : numpy.random.Generator, optional
             Source of sensor noise (default: seeded from ``style.seed``).
+        window : (int, int, int, int), optional
+            ``(x0, y0, width, height)``: render only this rectangle of the
+            image, pixels (clipped to the image).  The output is the
+            rectangle's size and equals that part of the whole image (but
+            for the sensor noise, drawn for the window, and the blur within a
+            few sigma of the window's edge); much cheaper for small windows
+            without lens distortion.
+        depth : bool
+            Read the depth map back too (False: ``depth`` is None; saves a
+            read-back when only the image is wanted).
 
         Returns
         -------
@@ -371,18 +388,25 @@ class Renderer:
         K = np.asarray(K, dtype=np.float64)
         frames = np.asarray(cam_from_hand, dtype=float) @ self.hand.forward(angles_deg)[0]
         D = np.zeros(5) if D is None else np.asarray(D, dtype=np.float64).ravel()
-        if np.any(D != 0):
+        x0, y0, x1, y1 = _window_box(window, size)
+        if np.any(D != 0):  # the distortion remap needs the whole canvas: render it all, keep the window
             Kc, csize, mx, my = self._distortion_map(K, D, size)
-            rgb, depth, ids = self._raster(frames, Kc, csize, style)
+            rgb, z, ids = self._raster(frames, Kc, csize, style, depth)
             rgb = cv2.remap(rgb, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            depth = _remap_depth(depth, ids, mx, my)
+            z = None if z is None else _remap_depth(z, ids, mx, my)
             ids = cv2.remap(ids, mx, my, cv2.INTER_NEAREST, borderValue=0)
+            if window is not None:
+                rgb, ids = (np.ascontiguousarray(a[y0:y1, x0:x1]) for a in (rgb, ids))
+                z = None if z is None else np.ascontiguousarray(z[y0:y1, x0:x1])
         else:
-            rgb, depth, ids = self._raster(frames, K, size, style)
-        rgb = self._finish(rgb, ids, style, size, rng)
-        return RenderOutput(rgb=rgb, depth=depth, ids=ids)
+            Kw = K.copy()
+            Kw[0, 2] -= x0
+            Kw[1, 2] -= y0
+            rgb, z, ids = self._raster(frames, Kw, (x1 - x0, y1 - y0), style, depth)
+        rgb = self._finish(rgb, ids, style, size, rng, (x0, y0, x1, y1))
+        return RenderOutput(rgb=rgb, depth=z, ids=ids)
 
-    def render(self, angles_deg, rig, view="left", palm_pose=None, style=None, rng=None):
+    def render(self, angles_deg, rig, view="left", palm_pose=None, style=None, rng=None, window=None, depth=True):
         """Render one view of a stereo rig.
 
         Parameters
@@ -396,11 +420,16 @@ class Renderer:
         style : RenderStyle, optional
         rng : numpy.random.Generator, optional
             Source of sensor noise.
+        window : (int, int, int, int), optional
+            ``(x0, y0, width, height)``: only this rectangle of the image
+            (see :meth:`render_camera`).
+        depth : bool
+            Read the depth map back too (False: ``depth`` is None).
 
         Returns
         -------
         RenderOutput
-            Images of size ``rig.image_size``.
+            Images of size ``rig.image_size`` (or of the window).
         """
         if palm_pose is None:
             from .rig import default_palm_pose
@@ -411,14 +440,14 @@ class Renderer:
         view_from_left[:3, :3], view_from_left[:3, 3] = R, t
         return self.render_camera(
             angles_deg, rig.K(view), view_from_left @ palm_pose.matrix, rig.image_size,
-            D=rig.D(view), style=style, rng=rng,
+            D=rig.D(view), style=style, rng=rng, window=window, depth=depth,
         )
 
-    def _finish(self, rgb, ids, style, size, rng):
-        """Composite over the background, blur, add sensor noise."""
-        w, h = size
+    def _finish(self, rgb, ids, style, size, rng, box):
+        """Composite over the background (of the whole image ``size``, cut to ``box``), blur, add sensor noise."""
+        x0, y0, x1, y1 = box
         out = rgb  # a fresh array from _raster or cv2.remap
-        cv2.copyTo(self._background(style, size), (ids == 0).view(np.uint8), out)
+        cv2.copyTo(self._background(style, size)[y0:y1, x0:x1], (ids == 0).view(np.uint8), out)
         if style.blur_sigma > 0:
             out = cv2.GaussianBlur(out, (0, 0), style.blur_sigma)
         if style.noise_sigma > 0:
@@ -426,6 +455,22 @@ class Renderer:
             noise = rng.normal(0.0, style.noise_sigma, size=out.shape).astype(np.float32)
             out = np.clip(out.astype(np.float32) + noise, 0, 255).astype(np.uint8)
         return np.ascontiguousarray(out)
+
+
+def _window_box(window, size):
+    """``window`` (x0, y0, width, height) or None -> its corners (x0, y0, x1, y1) clipped to the image ``size``."""
+    w, h = size
+    if window is None:
+        return 0, 0, w, h
+    try:
+        x0, y0, ww, wh = (int(v) for v in window)
+    except (TypeError, ValueError):
+        raise ValueError(f"window must be (x0, y0, width, height) in pixels, got {window!r}") from None
+    x1, y1 = min(w, x0 + ww), min(h, y0 + wh)
+    x0, y0 = max(0, x0), max(0, y0)
+    if x1 <= x0 or y1 <= y0:
+        raise ValueError(f"window {tuple(window)} lies outside the {w}x{h} image or is empty")
+    return x0, y0, x1, y1
 
 
 def _remap_depth(depth, ids, mx, my):

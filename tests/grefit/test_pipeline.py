@@ -63,6 +63,31 @@ def test_refinement_by_synthesis_improves_the_tips(rendered):
     assert errs[1] < 0.8 * errs[0]
 
 
+def test_refinement_renders_only_the_box_round_the_tips(rendered):
+    from grefit.pipeline import REFINE_HALF, _align, _tip_window
+    from grefit.render import Renderer
+
+    rig, palm, angles, lefts, rights, labels = rendered
+    renderer = Renderer(*rig.image_size)
+    # the model tips slightly off the truth, as in a refinement round
+    p = np.stack([l["pixels_left"] for l in labels]) + np.random.default_rng(0).normal(0, 2.0, (16, 5, 2))
+    mask = np.stack([l["visible"] for l in labels])
+    mask[3] = False
+    wins = [_tip_window(p[b], mask[b], rig.image_size) for b in range(len(p))]
+    assert wins[3] is None
+    for b, w in enumerate(wins):
+        if w is not None:  # the box holds every masked tip's neighbourhood
+            q = p[b][mask[b]]
+            assert np.all(q - REFINE_HALF >= w[:2]) and np.all(q + REFINE_HALF + 1 <= np.add(w[:2], w[2:]))
+    full = np.stack([renderer.render(a, rig, "left", palm).rgb for a in angles])
+    part = [None if w is None else renderer.render(a, rig, "left", palm, window=w).rgb for a, w in zip(angles, wins)]
+    s_full, c_full = _align(lefts, full, p, mask)
+    s_part, c_part = _align(lefts, part, p, mask, [w and w[:2] for w in wins])
+    ok = c_full > -1
+    assert ok.sum() > 40 and np.array_equal(ok, c_part > -1)
+    np.testing.assert_allclose(s_part[ok], s_full[ok], atol=0.05)
+
+
 def test_no_hand_frames_hold_the_posture(rendered):
     rig, palm, angles, lefts, rights, labels = rendered
     pipe = Pipeline(rig, palm)

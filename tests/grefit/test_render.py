@@ -203,3 +203,36 @@ def test_missing_egl_names_the_debian_packages(monkeypatch):
     assert "\n" not in msg
     for pkg in ("libegl1", "libgl1", "libegl-mesa0", "libgl1-mesa-dri"):
         assert pkg in msg
+
+
+@pytest.mark.parametrize("distorted", [False, True])
+def test_a_window_is_that_part_of_the_whole_image(renderer, distorted):
+    rig, palm = default_rig(), default_palm_pose()
+    if distorted:
+        rig = StereoRig(rig.K("left"), np.array([-0.2, 0.05, 0, 0, 0]), rig.K("right"), np.zeros(5),
+                        rig.R, rig.T, rig.image_size)
+    a = np.zeros(20)
+    a[[5, 6, 7]] = (40.0, 50.0, 30.0)
+    style = RenderStyle(background="clutter", seed=5)
+    full = renderer.render(a, rig, "left", palm, style)
+    ys, xs = np.nonzero(full.ids)
+    win = (int(xs.min()) - 13, int(ys.min()) + 40, 151, 97)  # cuts through the hand
+    part = renderer.render(a, rig, "left", palm, style, window=win)
+    x0, y0 = win[:2]
+    sl = np.s_[y0:y0 + 97, x0:x0 + 151]
+    assert part.rgb.shape == (97, 151, 3) and part.depth.shape == part.ids.shape == (97, 151)
+    assert np.mean(part.ids != full.ids[sl]) < 1e-3  # rasterisation ties at a few edge pixels at most
+    same = (part.ids == full.ids[sl])
+    assert np.percentile(np.abs(part.rgb.astype(int) - full.rgb[sl])[same], 99.9) <= 1
+    fg = same & (part.ids > 0)
+    np.testing.assert_allclose(part.depth[fg], full.depth[sl][fg], rtol=1e-5)
+    # clipped to the image, and depth only when asked for
+    edge = renderer.render(a, rig, "left", palm, window=(600, 450, 100, 100), depth=False)
+    assert edge.rgb.shape == (30, 40, 3) and edge.depth is None
+
+
+def test_a_window_outside_the_image_is_refused(renderer):
+    rig, palm = default_rig(), default_palm_pose()
+    for bad in [(700, 0, 10, 10), (0, 0, 0, 5), "big"]:
+        with pytest.raises(ValueError, match="window"):
+            renderer.render(np.zeros(20), rig, "left", palm, window=bad)
