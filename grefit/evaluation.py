@@ -199,13 +199,15 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
     for s in chunks:
         a = angles[s:s + batch]
         lefts, rights, labels = render_pairs(a, rig, palm_pose, style)
-        dets = None
-        if det is None:
-            px = np.stack([l["pixels_left"] for l in labels]).astype(float)
-            vis = np.stack([l["visible"] for l in labels])
-            dets = Detections(xy=px, confidence=vis.astype(float), hand=np.ones(len(labels), bool))
+        dets = right = None
+        if det is None:  # the oracle: true pixels in both views
+            dets, right = (Detections(xy=np.stack([l[f"pixels_{v}"] for l in labels]).astype(float),
+                                      confidence=np.stack([l[key] for l in labels]).astype(float),
+                                      hand=np.ones(len(labels), bool))
+                           for v, key in (("left", "visible"), ("right", "visible_right")))
         t0 = time.perf_counter()
-        res = pipe.process(np.arange(s, s + len(a)), lefts, rights, detections=dets, warm=False)
+        res = pipe.process(np.arange(s, s + len(a)), lefts, rights, detections=dets, warm=False,
+                           right_detections=right)
         seconds += time.perf_counter() - t0
         all_res.append(res)
         all_labels.extend(labels)

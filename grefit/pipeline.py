@@ -2,10 +2,14 @@
 
 Per batch of consecutive frames (batched where it pays):
 
-1. detect  -- the fingertip detector on the left images, one batched call;
+1. detect  -- the fingertip detector on the left images, one batched call
+   (and, for the right-view check, its quick passes on the right images);
 2. stereo  -- local disparity at each detected tip (:class:`grefit.stereo.TipStereo`,
    all tips of the batch at once), triangulated and moved into the hand frame
-   by the palm placement;
+   by the palm placement.  With the right-view check the match must lie within
+   ``RIGHT_CHECK_PX`` of the disparity between the tip's detections in the
+   two views: the commonest false match, a neighbouring finger's tip further
+   along the epipolar line, is then out of reach;
 3. PSOM    -- the five finger PSOMs (:class:`grefit.posture.HandPosture`),
    each batched over the frames, warm-started from the previous frame; a tip
    that was not found keeps its digit's last angles and is flagged.
@@ -14,7 +18,9 @@ Mono mode skips stage 2: the left-image pixels go to the PSOMs' pixel
 embedding under the tendon coupling (:meth:`HandPosture.solve_mono`).
 
 :func:`load_detector` turns a detector name into a detector; a "detector" is
-anything with ``detect(images) -> Detections`` (:mod:`grefit.detect`).
+anything with ``detect(images) -> Detections`` (:mod:`grefit.detect`); one
+that also has ``detect_right(images)`` (the same tips in the right view, for
+the check; the CNN's coarse and mid stages) gets the right-view check.
 """
 
 from __future__ import annotations
@@ -53,6 +59,13 @@ REFINE_MAX_FINAL_SHIFT = 2.0
 
 #: least detector confidence for a tip to count as found
 MIN_DETECTION_CONFIDENCE = 0.5
+
+#: Right-view check: the stereo match must lie within this many pixels of the
+#: disparity between the tip's left and right detections.  Measured on 300
+#: rendered postures (CNN, right view by its coarse and mid stages): without
+#: the check 1041 tips measured at 1.98 mm mean (99th percentile 16 mm); 6 px
+#: 1111 at 1.81 mm (9.4); 4 px 1047 at 1.66 mm (6.4); 3 px 916 at 1.56 mm (5.5).
+RIGHT_CHECK_PX = 4.0
 
 
 def load_detector(name="cnn", path=None):
@@ -101,9 +114,14 @@ class LabelsDetector:
             frames = doc["frames"]
             self.xy = np.array([f["pixels_left"] for f in frames], dtype=float).reshape(-1, 5, 2)
             self.visible = np.array([f["visible"] for f in frames], dtype=bool).reshape(-1, 5)
+            right = all("pixels_right" in f and "visible_right" in f for f in frames)
+            self.xy_right = np.array([f["pixels_right"] for f in frames], dtype=float).reshape(-1, 5, 2) if right else None
+            self.visible_right = (np.array([f["visible_right"] for f in frames], dtype=bool).reshape(-1, 5)
+                                  if right else None)
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{path}: not a grefit synth labels file ({type(e).__name__}: {e})") from None
         self.i = int(start)
+        self._last = np.zeros(0, int)
 
     def detect(self, images):
         b = np.asarray(images).reshape(-1, *np.shape(images)[-3:]).shape[0]
@@ -111,7 +129,15 @@ class LabelsDetector:
         self.i += b
         if idx[-1] >= len(self.xy):
             raise ValueError(f"the labels hold {len(self.xy)} frames, the video has more")
+        self._last = idx
         return self._detections(self.xy[idx], self.visible[idx].astype(float), np.ones(b, bool))
+
+    def detect_right(self, images):
+        """The right-view tips of the frames of the last :meth:`detect` call (None: the labels lack them)."""
+        if self.xy_right is None:
+            return None
+        idx = self._last
+        return self._detections(self.xy_right[idx], self.visible_right[idx].astype(float), np.ones(len(idx), bool))
 
 
 def load_stereo_calibration(path=None):
@@ -209,12 +235,15 @@ class Pipeline:
         from ``data/stereo_calibration.json``.
     refine : int
         Rounds of analysis-by-synthesis refinement of the fingertips (0: none;
-        each round renders the estimate in both views, about 10 ms per frame
-        on 2 cores).  See :meth:`_refine`.
+        each round renders the estimate in both views).  See :meth:`_refine`.
+    right_check : bool
+        Check each stereo match against the tip's detection in the right
+        view (:data:`RIGHT_CHECK_PX`), where the detector offers
+        ``detect_right`` or right detections are passed to :meth:`process`.
     """
 
     def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None,
-                 tip_depth_mix=None, refine=0):
+                 tip_depth_mix=None, refine=0, right_check=True):
         from .hand import HandModel
 
         self.rig = rig
@@ -241,6 +270,7 @@ class Pipeline:
         self.refine = int(refine)
         if self.refine < 0:
             raise ValueError(f"refine must be >= 0, got {refine!r}")
+        self.right_check = bool(right_check)
         self._renderer = None
 
     def _refine(self, lefts, rights, first, found):
@@ -299,7 +329,24 @@ class Pipeline:
         """Forget the frame-to-frame state (warm starts, held angles)."""
         self.tracker = PostureTracker(self.posture, mode=self.mode)
 
-    def process(self, frames, lefts, rights=None, detections=None, warm=True):
+    def _disparity_limits(self, xy, det_ok, right):
+        """Per tip the disparity range (B, 5, 2) the right-view detections allow; NaN: no limit."""
+        B = xy.shape[0]
+        lim = np.full((B, 5, 2), np.nan)
+        if right is None:
+            return lim
+        rxy = np.asarray(right.xy, dtype=float).reshape(B, 5, 2)
+        ok = (det_ok & np.asarray(right.hand, dtype=bool).reshape(B)[:, None]
+              & (np.asarray(right.confidence, dtype=float).reshape(B, 5) >= MIN_DETECTION_CONFIDENCE)
+              & np.all(np.isfinite(rxy), axis=2))
+        if np.any(ok):
+            rl = self.stereo.rectify_points(xy[ok])
+            rr = self.stereo.rectify_points(rxy[ok], view="right")
+            d = rl[:, 0] - rr[:, 0]
+            lim[ok] = np.c_[d - RIGHT_CHECK_PX, d + RIGHT_CHECK_PX]
+        return lim
+
+    def process(self, frames, lefts, rights=None, detections=None, warm=True, right_detections=None):
         """Process a batch of consecutive frames.
 
         Parameters
@@ -313,6 +360,9 @@ class Pipeline:
         warm : bool
             Carry state from the previous call (False: every frame on its own,
             as for independent test postures).
+        right_detections : Detections, optional
+            The same tips in ``rights`` for the right-view check (else the
+            detector's ``detect_right`` runs, where it has one).
 
         Returns
         -------
@@ -326,6 +376,9 @@ class Pipeline:
             if self.detector is None:
                 raise ValueError("no detector: pass detections or construct the Pipeline with one")
             detections = self.detector.detect(lefts)
+        if (self.right_check and not self.mono and rights is not None and right_detections is None
+                and hasattr(self.detector, "detect_right")):
+            right_detections = self.detector.detect_right(np.asarray(rights))
         t1 = time.perf_counter()
         xy = np.asarray(detections.xy, dtype=float).reshape(B, 5, 2)
         det_conf = np.asarray(detections.confidence, dtype=float).reshape(B, 5)
@@ -339,7 +392,9 @@ class Pipeline:
         else:
             if rights is None:
                 raise ValueError("stereo mode needs the right images")
-            m = self.stereo.measure(lefts, np.asarray(rights), xy, valid=det_ok, inward_px=self.palm_centre_px)
+            limits = self._disparity_limits(xy, det_ok, right_detections) if self.right_check else None
+            m = self.stereo.measure(lefts, np.asarray(rights), xy, valid=det_ok, inward_px=self.palm_centre_px,
+                                    disparity_range=limits)
             t2 = time.perf_counter()
             found = det_ok & m.ok
             meas = to_hand(m.points_cam, self.palm_pose)

@@ -223,7 +223,7 @@ class TipStereo:
 
     # -- measurement ----------------------------------------------------------
 
-    def measure(self, left_rgb, right_rgb, tips_left_px, valid=None, inward_px=None):
+    def measure(self, left_rgb, right_rgb, tips_left_px, valid=None, inward_px=None, disparity_range=None):
         """Measure fingertips in one stereo pair or a batch of pairs.
 
         Parameters
@@ -237,6 +237,10 @@ class TipStereo:
         inward_px : (2,), (B, 2) or (B, n, 2), optional
             A left-image point towards which each tip's finger lies (e.g. the
             projected palm centre); default: from the template's colours.
+        disparity_range : (n, 2) or (B, n, 2) float, optional
+            Per tip, the least and the greatest rectified disparity (pixels)
+            the match may have, within the rig's working range (e.g. from
+            the tip found in the right image too); NaN: no limit.
 
         Returns
         -------
@@ -273,8 +277,15 @@ class TipStereo:
                                 np.full((B, nt), np.nan), np.zeros((B, nt), bool), np.zeros((B, nt)), rect)
         if bidx.size == 0:
             return out
+        limits = None
+        if disparity_range is not None:
+            dr = np.asarray(disparity_range, dtype=np.float64)
+            if dr.size != B * nt * 2:
+                raise ValueError(f"disparity_range must have shape (B, n, 2) = ({B}, {nt}, 2), got {dr.shape}")
+            limits = dr.reshape(B, nt, 2)[bidx, tidx]
         d, score, lr, conf, ok = self._match(L, Rimg, bidx, xi[bidx, tidx], yi[bidx, tidx],
-                                             None if inward is None else inward[bidx, tidx] - rect[bidx, tidx])
+                                             None if inward is None else inward[bidx, tidx] - rect[bidx, tidx],
+                                             limits)
         out.disparity[bidx, tidx] = d
         out.score[bidx, tidx] = score
         out.lr_error[bidx, tidx] = lr
@@ -283,7 +294,8 @@ class TipStereo:
         if self.fallback is not None:
             retry = sel & ~out.ok
             if np.any(retry):
-                m2 = self.fallback.measure(L, Rimg, tips, valid=retry, inward_px=inward_px)
+                m2 = self.fallback.measure(L, Rimg, tips, valid=retry, inward_px=inward_px,
+                                           disparity_range=disparity_range)
                 take = retry & m2.ok
                 for name in ("disparity", "score", "lr_error", "confidence", "ok"):
                     getattr(out, name)[take] = getattr(m2, name)[take]
@@ -353,7 +365,7 @@ class TipStereo:
         var_b = np.maximum(s2.astype(np.float64) - s1.astype(np.float64) ** 2, 1e-6)
         return num / np.sqrt(var_b * np.maximum(var_t, 1e-6)[:, None]), var_t.astype(np.float64)
 
-    def _match(self, L, R, bidx, xi, yi, direction):
+    def _match(self, L, R, bidx, xi, yi, direction, limits=None):
         n, k, W = self.n, self.half, self.width
         T = bidx.size
         Wb = self.band_width
@@ -367,7 +379,11 @@ class TipStereo:
         scores, var_t = self._ncc(band, tmpl, w)
         npos = scores.shape[1]
         dpos = (xi - k)[:, None] - (c0[:, None] + np.arange(npos)[None, :])  # disparity of each position
-        scores = np.where((dpos >= self.d_lo) & (dpos <= self.d_hi), scores, -np.inf)
+        allowed = (dpos >= self.d_lo) & (dpos <= self.d_hi)
+        if limits is not None:
+            with np.errstate(invalid="ignore"):
+                allowed &= ~(dpos < limits[:, :1]) & ~(dpos > limits[:, 1:])
+        scores = np.where(allowed, scores, -np.inf)
         j = np.argmax(scores, axis=1)
         ar = np.arange(T)
         best = scores[ar, j]
@@ -382,6 +398,8 @@ class TipStereo:
         inner = (j > 0) & (j < npos - 1) & np.isfinite(best)
         jm, jp = np.clip(j - 1, 0, npos - 1), np.clip(j + 1, 0, npos - 1)
         sm, sp = scores[ar, jm], scores[ar, jp]
+        if limits is not None:  # the best on the edge of the allowed range is no peak inside it
+            inner &= np.isfinite(sm) & np.isfinite(sp)
         den = sm - 2 * best + sp
         with np.errstate(invalid="ignore", divide="ignore"):
             off = np.where(inner & (den < 0), 0.5 * (sm - sp) / den, 0.0)
@@ -406,6 +424,10 @@ class TipStereo:
         lc0 = np.clip(xr - k + self.d_lo, 0, W - Wb)
         lband = self._gather(L, "left", bidx, r0, lc0, Wb).astype(np.float32) @ _LUMA
         sb, _ = self._ncc(lband, tmpl_r, w)
+        if limits is not None:  # the way back obeys the same limits
+            db = (lc0 + k - xr)[:, None] + np.arange(sb.shape[1])[None, :]
+            with np.errstate(invalid="ignore"):
+                sb = np.where((db < limits[:, :1] - 1) | (db > limits[:, 1:] + 1), -np.inf, sb)
         jb = np.argmax(sb, axis=1)
         lr = np.abs((lc0 + jb + k) - xr - d)
         texture = np.sqrt(np.maximum(var_t, 0.0))
@@ -413,6 +435,9 @@ class TipStereo:
             unique = np.where(np.isfinite(second), best - second, 1.0)
         ok = (inside & inner & (best >= self.min_score) & (lr <= self.lr_tol) & (texture >= self.min_texture)
               & (unique >= self.min_uniqueness) & (d >= self.d_lo) & (d <= self.d_hi))
+        if limits is not None:
+            with np.errstate(invalid="ignore"):
+                ok &= ~(d < limits[:, 0] - 0.5) & ~(d > limits[:, 1] + 0.5)
         with np.errstate(invalid="ignore"):
             distinct = np.clip(unique / np.maximum(1.0 - np.where(np.isfinite(second), second, 0.0), 1e-6), 0, 1)
             conf = np.where(ok, np.clip((best - self.min_score) / (1.0 - self.min_score), 0, 1) * (0.5 + 0.5 * distinct), 0.0)

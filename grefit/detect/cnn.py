@@ -45,6 +45,9 @@ CROP = 64  # stage-3 crop side in full-resolution pixels (the tip cap and some o
 DEFAULT_WEIGHTS = os.path.join(DATA_DIR, "detector_cnn.pt")
 COARSE_RADIUS = 2  # stage-1 soft-argmax window (cells) around the maximum; None: the whole map
 FINE_PASSES = 1  # stage-3 passes, each re-centred on the last answer
+DUPLICATE_PX = 6.0  # two fingers' answers closer than this (full-resolution pixels) claim one tip
+EXCLUDE_CELLS = 2.0  # radius (stage-1 cells) round the claimed tips where a relocated finger may not look
+RETURN_PX = 6.0  # a relocated finger whose mid and fine stages bring it back this close claims the tip
 
 
 def _cbr(cin, cout, k=3, s=1, d=1):
@@ -302,9 +305,12 @@ class CNNDetector:
             raise ValueError(f"{path}: no coarse and fine stage weights")
         return cls(nets["coarse"], nets.get("mid"), nets["fine"], threads=threads, **options)
 
-    @torch.inference_mode()
     def detect(self, images):
         """Fingertips in ``images`` ((H, W, 3) or (B, H, W, 3) uint8 RGB) -> :class:`Detections`."""
+        return self._detect(images, self.fine_passes)
+
+    @torch.inference_mode()
+    def _detect(self, images, fine_passes):
         if self.threads:
             torch.set_num_threads(self.threads)
         imgs = as_batch(images)
@@ -320,13 +326,65 @@ class CNNDetector:
             xy[idx] = self._mid(imgs[idx], xy[idx])
         if len(idx):
             logit = vis_coarse[idx]
-            for _ in range(self.fine_passes):
+            for _ in range(fine_passes):
                 fxy, fvis = self._refine(imgs, idx, xy[idx], w, h)
                 xy[idx] = fxy
-            if self.fine_passes:  # the fine stage's visibility opinion counts as much as the coarse one's
+            if fine_passes:  # the fine stage's visibility opinion counts as much as the coarse one's
                 logit = 0.5 * (logit + fvis)
+                sub = xy[idx]
+                self._resolve_duplicates(imgs[idx], heat[torch.as_tensor(idx)].numpy(), sub, logit, vis_coarse[idx])
+                xy[idx] = sub
             conf[idx] = 1.0 / (1.0 + np.exp(-logit))
         return Detections(xy=xy, confidence=conf, hand=hand)
+
+    def detect_right(self, images):
+        """Quick detections for the pipeline's right-view check: the coarse and mid stages only.
+
+        About a quarter of :meth:`detect`'s time; a few pixels less precise.
+        """
+        return self._detect(images, 0)
+
+    def _resolve_duplicates(self, imgs, heat, xy, logit, vis_coarse):
+        """Two fingers on one tip: move the one with another tip to go to, or report neither (in place).
+
+        The commonest gross error of the detector is a finger's answer on a
+        neighbouring finger's tip, which that finger found too.  For such a
+        pair each finger is sent to the strongest cell of its own stage-1 map
+        away from the claimed tips and refined by the mid and fine stages:
+        the finger that comes back to the claimed tip owns it (those stages
+        see the finger, not just the tip); the other keeps its new place.
+        If both come back, or neither, which one is wrong is unknown and
+        neither is reported (logit -inf): a missing tip costs the pipeline
+        less than a wrong one.
+        """
+        n = len(xy)
+        h, w = imgs.shape[1:3]
+        gy, gx = np.mgrid[0:heat.shape[2], 0:heat.shape[3]]
+        for i in range(n):
+            for k in range(N_TIPS):
+                for j in range(k + 1, N_TIPS):
+                    if not np.hypot(*(xy[i, k] - xy[i, j])) < DUPLICATE_PX:
+                        continue
+                    spot = 0.5 * (xy[i, k] + xy[i, j])
+                    taken = full_to_coarse(np.vstack([spot, xy[i, [f for f in range(N_TIPS) if f not in (k, j)]]]))
+                    moved = {}
+                    for f in (k, j):
+                        m = heat[i, f].copy()
+                        for c in taken:
+                            m[(gx - c[0]) ** 2 + (gy - c[1]) ** 2 <= EXCLUDE_CELLS ** 2] = -np.inf
+                        cy, cx = np.unravel_index(np.argmax(m), m.shape)
+                        start = np.repeat(coarse_to_full(np.array([[[cx, cy]]], float)), N_TIPS, axis=1)
+                        if self.mid is not None:
+                            start = self._mid(imgs[i:i + 1], start)
+                        fxy, fvis = self._refine(imgs, [i], start, w, h)
+                        moved[f] = (fxy[0, f], fvis[0, f], np.hypot(*(fxy[0, f] - spot)) < RETURN_PX)
+                    back = [f for f in (k, j) if moved[f][2]]
+                    if len(back) == 1:
+                        f = j if back[0] == k else k
+                        xy[i, f] = moved[f][0]
+                        logit[i, f] = 0.5 * (vis_coarse[i, f] + moved[f][1])
+                    else:
+                        logit[i, [k, j]] = -np.inf
 
     def _mid(self, imgs, xy):
         """Stage 2 on grey half-resolution crops around ``xy`` (n, 5, 2) of ``imgs`` (n, H, W, 3)."""

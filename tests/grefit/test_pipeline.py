@@ -88,6 +88,30 @@ def test_refinement_renders_only_the_box_round_the_tips(rendered):
     np.testing.assert_allclose(s_part[ok], s_full[ok], atol=0.05)
 
 
+def test_right_view_check_limits_the_stereo_match(rendered):
+    from grefit.pipeline import RIGHT_CHECK_PX
+
+    rig, palm, angles, lefts, rights, labels = rendered
+    det = oracle(labels)
+    right = Detections(np.stack([l["pixels_right"] for l in labels]).astype(float),
+                       np.stack([l["visible_right"] for l in labels]).astype(float), np.ones(16, bool))
+    vis = np.stack([l["visible"] & l["visible_right"] for l in labels])
+    pipe = Pipeline(rig, palm)
+    lim = pipe._disparity_limits(det.xy, vis, right)
+    d = det.xy[..., 0] - right.xy[..., 0]  # the default rig's rectification is the identity
+    np.testing.assert_allclose(lim[vis], np.stack([d - RIGHT_CHECK_PX, d + RIGHT_CHECK_PX], -1)[vis])
+    assert np.isnan(lim[~vis]).all()
+    checked = pipe.process(np.arange(16), lefts, rights, detections=det, warm=False, right_detections=right)
+    assert checked.found[vis].mean() > 0.6
+    # right-view tips 12 px off: the true disparity is out of the allowed range, nothing passes
+    off = Detections(right.xy - [12.0, 0.0], right.confidence, right.hand)
+    wrong = Pipeline(rig, palm).process(np.arange(16), lefts, rights, detections=det, warm=False, right_detections=off)
+    assert wrong.found[vis].mean() < 0.1
+    unchecked = Pipeline(rig, palm, right_check=False).process(np.arange(16), lefts, rights, detections=det,
+                                                               warm=False, right_detections=off)
+    assert unchecked.found[vis].mean() > 0.5
+
+
 def test_no_hand_frames_hold_the_posture(rendered):
     rig, palm, angles, lefts, rights, labels = rendered
     pipe = Pipeline(rig, palm)

@@ -187,3 +187,29 @@ def test_bad_inputs():
     # tips outside the image or NaN are simply not measured
     m = st.measure(img, img, np.array([[np.nan, 3.0], [-50.0, 10.0], [700.0, 20.0]]))
     assert not m.ok.any() and np.isnan(m.points_cam).all()
+
+
+def test_disparity_range_picks_among_repeated_patterns():
+    # a texture repeating every 30 px along the rows: matches at d, d +- 30, ... look alike
+    period, d = 30, 80.4
+    base = blob_texture(5, n=160)
+    base["x"] = base["x"] % period
+    tex = {k: np.concatenate([v] * 26) for k, v in base.items()}
+    tex["x"] = tex["x"] + np.repeat(np.arange(26) * period - 30.0, len(base["x"]))
+    left, right = draw(tex), draw(tex, d)
+    st = TipStereo(plain_rig(), depth_range=(0.3, 0.8), fallback_half=None)
+    tips = np.array([[300.0, 200.0], [420.0, 260.0], [520.0, 150.0]])
+    free = st.measure(left, right, tips)
+    assert not free.ok.any()  # equal peaks 30 px apart: ambiguous, refused
+    near = st.measure(left, right, tips, disparity_range=np.tile([d - 6, d + 6], (3, 1)))
+    assert near.ok.all() and np.abs(near.disparity[0] - d).max() < 0.1
+    far = st.measure(left, right, tips, disparity_range=np.tile([d + 24, d + 36], (3, 1)))
+    assert far.ok.all() and np.abs(far.disparity[0] - (d + period)).max() < 0.1
+    # no peak inside the range: nothing is made up at its edge
+    between = st.measure(left, right, tips, disparity_range=np.tile([d + 10, d + 18], (3, 1)))
+    assert not between.ok.any()
+    # NaN rows: no limit for that tip
+    mixed = st.measure(left, right, tips, disparity_range=np.array([[d - 6, d + 6], [np.nan, np.nan], [d - 6, d + 6]]))
+    assert mixed.ok[0].tolist() == [True, False, True]
+    with pytest.raises(ValueError, match="disparity_range"):
+        st.measure(left, right, tips, disparity_range=np.zeros((2, 2)))

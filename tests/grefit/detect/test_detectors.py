@@ -110,3 +110,44 @@ def test_without_fine_pass_the_mid_stage_still_finds_tips(rendered):
     for j, (_, label) in enumerate(rendered):
         err = np.linalg.norm(d.xy[j] - label["pixels_left"], axis=1)[label["visible"]]
         assert np.median(err) < 4.0, err
+
+
+def _duplicate_case(second_bump):
+    """A detector whose mid and fine stages know each finger (they snap to its tip within 60 px)
+    and whose answer for finger 2 sits on finger 3's tip."""
+    from grefit.detect import cnn as C
+
+    det = CNNDetector(C.CoarseNet(), C.MidNet(), C.FineNet())
+    tips = np.array([[100.0, 200.0], [200.0, 200.0], [300.0, 200.0], [400.0, 200.0], [500.0, 200.0]])
+
+    def snap(start):
+        out = start.copy()
+        near = np.linalg.norm(start[0] - tips, axis=1) < 60
+        out[0, near] = tips[near]
+        return out
+
+    det._mid = lambda imgs, start: start
+    det._refine = lambda imgs, idx, start, w, h: (snap(start), np.full((1, 5), 3.0))
+    heat = np.full((1, 5, 30, 40), -5.0)
+    for f, (x, y) in enumerate(C.full_to_coarse(tips)):
+        heat[0, f, int(round(y)), int(round(x))] = 5.0
+    cx, cy = np.round(C.full_to_coarse(tips[3])).astype(int)
+    heat[0, 2, cy, cx] = 8.0  # finger 2's map likes finger 3's tip best
+    if second_bump:  # and finger 3's own map has a second bump just outside the excluded disc
+        heat[0, 3, cy, cx + 3] = 2.0
+    xy = tips.copy()[None]
+    xy[0, 2] = tips[3] + [1.0, 0.5]
+    logit = np.zeros((1, 5))
+    det._resolve_duplicates(np.zeros((1, 480, 640, 3), np.uint8), heat, xy, logit, np.zeros((1, 5)))
+    return tips, xy[0], logit[0]
+
+
+def test_two_fingers_on_one_tip_the_one_with_somewhere_else_to_go_moves():
+    tips, xy, logit = _duplicate_case(second_bump=True)
+    np.testing.assert_allclose(xy, tips)  # finger 2 went to its own tip, finger 3 came back to its
+    assert np.all(np.isfinite(logit))
+
+
+def test_two_fingers_on_one_tip_with_no_way_to_tell_are_not_reported():
+    tips, xy, logit = _duplicate_case(second_bump=False)
+    assert np.isneginf(logit[[2, 3]]).all() and np.isfinite(logit[[0, 1, 4]]).all()
