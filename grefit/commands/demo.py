@@ -81,6 +81,7 @@ def run(args):
                                        rig=str(out / "rig.yaml"), palm=None, out=str(out), render=True, mono=False,
                                        force=True, detector="cnn" if oracle else args.detector,
                                        labels=str(out / "labels.json") if oracle else None, refine=0, batch=32,
+                                       no_right_check=False,
                                        quiet=args.quiet))
     acc = clip_accuracy(out)
     summary = json.loads((out / "summary.json").read_text())

@@ -55,6 +55,9 @@ def add_arguments(p):
     p.add_argument("--refine", type=int, default=0, metavar="N",
                    help="rounds of analysis-by-synthesis refinement of the stereo fingertips (default 0; each "
                         "renders the estimate in both views: more accurate, several times slower)")
+    p.add_argument("--no-right-check", action="store_true",
+                   help="skip the right-view check of the stereo matches (the detector's quick passes on the right "
+                        "images; a little faster, more false matches)")
     p.add_argument("--batch", type=int, default=32, metavar="N", help="frames per batch (default 32)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -120,6 +123,7 @@ def prepare(args):
         "rig": _rig_key(rig, palm),
         "batch": int(args.batch),
         "refine": int(args.refine),
+        "right_check": not args.no_right_check,
     }
     return rig, palm, reader, out, outputs, key
 
@@ -272,6 +276,7 @@ def build_summary(args, key, rows, times, reader, hand):
         "mode": "mono" if key["mono"] else "stereo",
         "detector": key["detector"],
         "refine": key["refine"],
+        "right_check": key["right_check"],
         "n_frames": int(n),
         "video_fps": reader.fps,
         "frames_without_hand": no_hand,
@@ -314,7 +319,8 @@ def run(args):
     resumed, state, times = ckpt.load() if ckpt.exists() else (None, None, {})
     ckpt.start()
     hand = HandModel()
-    pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono, refine=args.refine)
+    pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono, refine=args.refine,
+                    right_check=not args.no_right_check)
     if state is not None:
         pipe.tracker.set_state(state)
     start = 0 if resumed is None else int(resumed["frames"][-1]) + 1
