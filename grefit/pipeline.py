@@ -449,6 +449,9 @@ def _tip_window(p_model, mask, image_size, half=REFINE_HALF):
 def _align(images, synth, p_model, mask, origins=None, half=REFINE_HALF, search=REFINE_SEARCH):
     """Where the rendered neighbourhood of each model tip lies in the camera image.
 
+    The correlation peak of the render's neighbourhood within ``search``
+    pixels, then Lucas-Kanade to a fraction of a pixel (:func:`_lk_translation`).
+
     Parameters
     ----------
     images : (B, H, W, 3) uint8, camera images of one view
@@ -469,6 +472,7 @@ def _align(images, synth, p_model, mask, origins=None, half=REFINE_HALF, search=
     shift = np.full((B, 5, 2), np.nan)
     score = np.full((B, 5), -1.0)
     m = half + search
+    which, wins, tmpls, starts = [], [], [], []
     for b, f in zip(*np.nonzero(mask)):
         if not np.all(np.isfinite(p_model[b, f])) or synth[b] is None:
             continue
@@ -490,9 +494,72 @@ def _align(images, synth, p_model, mask, origins=None, half=REFINE_HALF, search=
             d[0] = _vertex(r[jy, jx - 1], r[jy, jx], r[jy, jx + 1])
         if 0 < jy < r.shape[0] - 1:
             d[1] = _vertex(r[jy - 1, jx], r[jy, jx], r[jy + 1, jx])
-        shift[b, f] = (jx - search + d[0], jy - search + d[1])
+        which.append((b, f))
+        wins.append(win)
+        tmpls.append(tmpl)
+        starts.append((jx - search + d[0], jy - search + d[1]))
         score[b, f] = best
+    if which:
+        bi, fi = np.array(which).T
+        shift[bi, fi] = _lk_translation(np.stack(wins), np.stack(tmpls), np.array(starts), search)
     return shift, score
+
+
+def _lk_translation(wins, tmpls, off, search, iters=6):
+    """Sub-pixel shifts of templates in image windows: Lucas-Kanade with gain and bias, all at once.
+
+    Parameters
+    ----------
+    wins : (T, 2 m + 1, 2 m + 1) uint8, image windows centred on the model tips (``m = half + search``)
+    tmpls : (T, n, n) uint8, the rendered neighbourhoods (``n = 2 half + 1``)
+    off : (T, 2) float, starting shifts (the correlation peaks)
+
+    Returns
+    -------
+    (T, 2) shifts, within ``search``.  The windows are resampled by Keys'
+    cubic convolution (a parabola through the correlation peak is biased
+    towards whole pixels); the model ``tmpl = a S + b`` is linearised in the
+    shift.
+    """
+    from .stereo import _keys
+
+    T, n = tmpls.shape[:2]
+    m = (wins.shape[1] - 1) // 2
+    wins = wins.astype(np.float64)
+    t = tmpls.reshape(T, -1).astype(np.float64)
+    off = np.asarray(off, dtype=np.float64).copy()
+    ar = np.arange(T)[:, None, None]
+    taps = np.arange(-2, n + 3)  # the cubic taps of the template's grid with a margin of 1 (for gradients)
+    size = wins.shape[1]
+    ones = np.ones((T, n * n))
+    for _ in range(iters):
+        pos = m - (n - 1) / 2.0 + off  # where the template's first pixel sits in the window
+        i0 = np.floor(pos).astype(int)
+        a = pos - i0
+        xs = np.clip(i0[:, 0, None] + taps[None, :], 0, size - 1)
+        ys = np.clip(i0[:, 1, None] + taps[None, :], 0, size - 1)
+        block = wins[ar, ys[:, :, None], xs[:, None, :]]  # (T, n + 5, n + 5)
+        k = n + 2
+        ax, ay = a[:, 0, None, None], a[:, 1, None, None]
+        bx = (_keys(ax + 1) * block[:, :, 0:k] + _keys(ax) * block[:, :, 1:k + 1]
+              + _keys(1 - ax) * block[:, :, 2:k + 2] + _keys(2 - ax) * block[:, :, 3:k + 3])  # (T, n + 5, n + 2)
+        S3 = (_keys(ay + 1) * bx[:, 0:k] + _keys(ay) * bx[:, 1:k + 1]
+              + _keys(1 - ay) * bx[:, 2:k + 2] + _keys(2 - ay) * bx[:, 3:k + 3])  # (T, n + 2, n + 2)
+        S = S3[:, 1:-1, 1:-1].reshape(T, -1)
+        gx = 0.5 * (S3[:, 1:-1, 2:] - S3[:, 1:-1, :-2]).reshape(T, -1)
+        gy = 0.5 * (S3[:, 2:, 1:-1] - S3[:, :-2, 1:-1]).reshape(T, -1)
+        A = np.stack([S, ones, gx, gy], axis=1)  # (T, 4, P)
+        M = A @ np.swapaxes(A, 1, 2) + 1e-9 * np.eye(4)
+        sol = np.linalg.solve(M, (A @ t[:, :, None]))[..., 0]
+        gain = sol[:, 0]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            step = np.where((gain > 1e-3)[:, None], sol[:, 2:] / gain[:, None], 0.0)
+        # tmpl(x) ~ a S(x) + a grad S . step: the template sits at off + step
+        step = np.clip(np.nan_to_num(step), -1.0, 1.0)
+        off = np.clip(off + step, -search, search)
+        if np.max(np.abs(step)) < 1e-3:
+            break
+    return off
 
 
 def _vertex(lo, c, hi):

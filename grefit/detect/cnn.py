@@ -25,6 +25,7 @@ visibility logits; a frame whose hand probability is below one half reports
 from __future__ import annotations
 
 import os
+import warnings
 
 import cv2
 import numpy as np
@@ -274,6 +275,37 @@ def _to_tensor(batch_hwc):
     return torch.from_numpy(batch_hwc).permute(0, 3, 1, 2).float()
 
 
+class _Traced:
+    """A network run through ``torch.jit`` graphs traced per input size (the same arithmetic, less Python).
+
+    Small maps at batch 1 spend as long in the modules' Python calls as in the
+    convolutions; a frozen trace of each input size removes that (detection
+    at batch 1: about 8.7 -> 7.0 ms per frame, the same answers).  TorchScript
+    is deprecated in torch 2.x: where tracing fails the network runs as it is.
+    Attributes of the network (``down``, ``stride``) stay readable.
+    """
+
+    def __init__(self, net):
+        self.net = net
+        self._graphs = {}
+
+    def __getattr__(self, name):
+        return getattr(self.__dict__["net"], name)
+
+    def __call__(self, x):
+        key = tuple(x.shape[1:])
+        graph = self._graphs.get(key)
+        if graph is None:
+            try:
+                with torch.inference_mode(), warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    graph = torch.jit.freeze(torch.jit.trace(self.net, x, check_trace=False))
+            except Exception:  # noqa: BLE001 - any failure of the optional speed-up: run the module itself
+                graph = self.net
+            self._graphs[key] = graph
+        return graph(x)
+
+
 class CNNDetector:
     """Coarse-to-fine CNN fingertip detector (see the module docstring)."""
 
@@ -291,6 +323,8 @@ class CNNDetector:
             net.to(memory_format=torch.channels_last)
             for p in net.parameters():
                 p.requires_grad_(False)
+        self.coarse, self.fine = _Traced(self.coarse), _Traced(self.fine)
+        self.mid = None if self.mid is None else _Traced(self.mid)
         self.threads = threads
 
     @classmethod
@@ -357,34 +391,35 @@ class CNNDetector:
         neither is reported (logit -inf): a missing tip costs the pipeline
         less than a wrong one.
         """
-        n = len(xy)
         h, w = imgs.shape[1:3]
+        gap = np.linalg.norm(xy[:, :, None] - xy[:, None, :], axis=-1)  # (n, 5, 5)
+        close = np.argwhere(np.triu(gap < DUPLICATE_PX, 1))
+        if not len(close):
+            return
         gy, gx = np.mgrid[0:heat.shape[2], 0:heat.shape[3]]
-        for i in range(n):
-            for k in range(N_TIPS):
-                for j in range(k + 1, N_TIPS):
-                    if not np.hypot(*(xy[i, k] - xy[i, j])) < DUPLICATE_PX:
-                        continue
-                    spot = 0.5 * (xy[i, k] + xy[i, j])
-                    taken = full_to_coarse(np.vstack([spot, xy[i, [f for f in range(N_TIPS) if f not in (k, j)]]]))
-                    moved = {}
-                    for f in (k, j):
-                        m = heat[i, f].copy()
-                        for c in taken:
-                            m[(gx - c[0]) ** 2 + (gy - c[1]) ** 2 <= EXCLUDE_CELLS ** 2] = -np.inf
-                        cy, cx = np.unravel_index(np.argmax(m), m.shape)
-                        start = np.repeat(coarse_to_full(np.array([[[cx, cy]]], float)), N_TIPS, axis=1)
-                        if self.mid is not None:
-                            start = self._mid(imgs[i:i + 1], start)
-                        fxy, fvis = self._refine(imgs, [i], start, w, h)
-                        moved[f] = (fxy[0, f], fvis[0, f], np.hypot(*(fxy[0, f] - spot)) < RETURN_PX)
-                    back = [f for f in (k, j) if moved[f][2]]
-                    if len(back) == 1:
-                        f = j if back[0] == k else k
-                        xy[i, f] = moved[f][0]
-                        logit[i, f] = 0.5 * (vis_coarse[i, f] + moved[f][1])
-                    else:
-                        logit[i, [k, j]] = -np.inf
+        for i, k, j in close:
+            if not np.hypot(*(xy[i, k] - xy[i, j])) < DUPLICATE_PX:
+                continue  # an earlier pair of this frame moved one of them
+            spot = 0.5 * (xy[i, k] + xy[i, j])
+            taken = full_to_coarse(np.vstack([spot, xy[i, [f for f in range(N_TIPS) if f not in (k, j)]]]))
+            moved = {}
+            for f in (k, j):
+                m = heat[i, f].copy()
+                for c in taken:
+                    m[(gx - c[0]) ** 2 + (gy - c[1]) ** 2 <= EXCLUDE_CELLS ** 2] = -np.inf
+                cy, cx = np.unravel_index(np.argmax(m), m.shape)
+                start = np.repeat(coarse_to_full(np.array([[[cx, cy]]], float)), N_TIPS, axis=1)
+                if self.mid is not None:
+                    start = self._mid(imgs[i:i + 1], start)
+                fxy, fvis = self._refine(imgs, [i], start, w, h)
+                moved[f] = (fxy[0, f], fvis[0, f], np.hypot(*(fxy[0, f] - spot)) < RETURN_PX)
+            back = [f for f in (k, j) if moved[f][2]]
+            if len(back) == 1:
+                f = j if back[0] == k else k
+                xy[i, f] = moved[f][0]
+                logit[i, f] = 0.5 * (vis_coarse[i, f] + moved[f][1])
+            else:
+                logit[i, [k, j]] = -np.inf
 
     def _mid(self, imgs, xy):
         """Stage 2 on grey half-resolution crops around ``xy`` (n, 5, 2) of ``imgs`` (n, H, W, 3)."""

@@ -88,6 +88,34 @@ def test_refinement_renders_only_the_box_round_the_tips(rendered):
     np.testing.assert_allclose(s_part[ok], s_full[ok], atol=0.05)
 
 
+def _blobs(size, centre, rng_seed=3, n=40):
+    """Gaussian blobs (analytic, so exact at any sub-pixel shift) on a ``size`` square, blob field centred at ``centre``."""
+    rng = np.random.default_rng(rng_seed)
+    x, y = rng.uniform(-14, 14, (2, n))
+    s, c = rng.uniform(1.5, 3.5, n), rng.uniform(-90, 90, n)
+    yy, xx = np.mgrid[0:size, 0:size].astype(float)
+    img = np.full((size, size), 120.0)
+    for xi, yi, si, ci in zip(x + centre[0], y + centre[1], s, c):
+        img += ci * np.exp(-((xx - xi) ** 2 + (yy - yi) ** 2) / (2 * si * si))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_lucas_kanade_finds_sub_pixel_shifts():
+    from grefit.pipeline import REFINE_HALF, REFINE_SEARCH, _lk_translation
+
+    n, m = 2 * REFINE_HALF + 1, REFINE_HALF + REFINE_SEARCH
+    true = np.array([[0.3, -0.45], [-2.7, 1.2], [4.49, 3.51], [0.0, 0.0]])
+    # the template is the blob field at the window's centre; in the window it sits shifted by `true`
+    tmpl = np.stack([_blobs(n, (REFINE_HALF, REFINE_HALF), k) for k in range(4)])
+    wins = np.stack([_blobs(2 * m + 1, (m + dx, m + dy), k) for k, (dx, dy) in enumerate(true)])
+    start = np.round(true)  # the correlation peak's whole pixels
+    got = _lk_translation(wins, tmpl, start, REFINE_SEARCH)
+    np.testing.assert_allclose(got, true, atol=0.05)
+    # gain and bias do not matter
+    brighter = np.clip(wins.astype(float) * 0.8 + 30, 0, 255).astype(np.uint8)
+    np.testing.assert_allclose(_lk_translation(brighter, tmpl, start, REFINE_SEARCH), true, atol=0.06)
+
+
 def test_right_view_check_limits_the_stereo_match(rendered):
     from grefit.pipeline import RIGHT_CHECK_PX
 

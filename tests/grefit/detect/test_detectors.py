@@ -151,3 +151,17 @@ def test_two_fingers_on_one_tip_the_one_with_somewhere_else_to_go_moves():
 def test_two_fingers_on_one_tip_with_no_way_to_tell_are_not_reported():
     tips, xy, logit = _duplicate_case(second_bump=False)
     assert np.isneginf(logit[[2, 3]]).all() and np.isfinite(logit[[0, 1, 4]]).all()
+
+
+def test_traced_networks_answer_as_the_modules_do(cnn, rendered, monkeypatch):
+    from grefit.detect import cnn as C
+
+    images = np.stack([left for left, _ in rendered])
+    traced = [cnn.detect(images), cnn.detect(images[:1])]
+    monkeypatch.setattr(C._Traced, "__call__", lambda self, x: self.net(x))
+    eager = [cnn.detect(images), cnn.detect(images[:1])]
+    for t, e in zip(traced, eager):
+        np.testing.assert_allclose(t.xy, e.xy, atol=1e-4)
+        np.testing.assert_allclose(t.confidence, e.confidence, atol=1e-5)
+        np.testing.assert_array_equal(t.hand, e.hand)
+    assert {tuple(k) for k in cnn.fine._graphs} == {(3, C.CROP, C.CROP)}
