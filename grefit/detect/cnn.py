@@ -20,6 +20,11 @@ of a pixel, plus a second visibility opinion.
 The per-tip confidence is the sigmoid of the mean of the two stages'
 visibility logits; a frame whose hand probability is below one half reports
 ``hand = False`` and zero confidence.
+
+Two fingers whose answers fall on one tip are settled last
+(:meth:`CNNDetector._resolve_duplicates`): one moves to a tip of its own, or
+neither is reported.  :meth:`CNNDetector.detect_right` runs stages 1 and 2
+alone, for the pipeline's right-view check.
 """
 
 from __future__ import annotations
@@ -374,7 +379,7 @@ class CNNDetector:
     def detect_right(self, images):
         """Quick detections for the pipeline's right-view check: the coarse and mid stages only.
 
-        About a quarter of :meth:`detect`'s time; a few pixels less precise.
+        About half of :meth:`detect`'s time; a few pixels less precise.
         """
         return self._detect(images, 0)
 
