@@ -400,8 +400,8 @@ class TipStereo:
         sm, sp = scores[ar, jm], scores[ar, jp]
         if limits is not None:  # the best on the edge of the allowed range is no peak inside it
             inner &= np.isfinite(sm) & np.isfinite(sp)
-        den = sm - 2 * best + sp
-        with np.errstate(invalid="ignore", divide="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore"):  # -inf - -inf where a whole range is refused
+            den = sm - 2 * best + sp
             off = np.where(inner & (den < 0), 0.5 * (sm - sp) / den, 0.0)
         off = np.clip(np.nan_to_num(off), -0.5, 0.5)
         # band position x (in columns) holds the template's first column: d = xi - k - c0 - x
