@@ -440,9 +440,7 @@ def _tip_window(p_model, mask, image_size, half=REFINE_HALF):
         return None
     w, h = image_size
     lo = np.clip(np.floor(p.min(axis=0)).astype(int) - half - 1, 0, [w - 1, h - 1])
-    hi = np.clip(np.ceil(p.max(axis=0)).astype(int) + half + 2, 1, [w, h])
-    if np.any(hi <= lo):
-        return None
+    hi = np.clip(np.ceil(p.max(axis=0)).astype(int) + half + 2, 1, [w, h])  # > lo: lo <= size - 1, hi >= 1
     return int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1])
 
 
@@ -521,7 +519,7 @@ def _lk_translation(wins, tmpls, off, search, iters=6):
     towards whole pixels); the model ``tmpl = a S + b`` is linearised in the
     shift.
     """
-    from .stereo import _keys
+    from .stereo import _cubic_shift
 
     T, n = tmpls.shape[:2]
     m = (wins.shape[1] - 1) // 2
@@ -541,10 +539,8 @@ def _lk_translation(wins, tmpls, off, search, iters=6):
         block = wins[ar, ys[:, :, None], xs[:, None, :]]  # (T, n + 5, n + 5)
         k = n + 2
         ax, ay = a[:, 0, None, None], a[:, 1, None, None]
-        bx = (_keys(ax + 1) * block[:, :, 0:k] + _keys(ax) * block[:, :, 1:k + 1]
-              + _keys(1 - ax) * block[:, :, 2:k + 2] + _keys(2 - ax) * block[:, :, 3:k + 3])  # (T, n + 5, n + 2)
-        S3 = (_keys(ay + 1) * bx[:, 0:k] + _keys(ay) * bx[:, 1:k + 1]
-              + _keys(1 - ay) * bx[:, 2:k + 2] + _keys(2 - ay) * bx[:, 3:k + 3])  # (T, n + 2, n + 2)
+        bx = _cubic_shift(block, ax, k, axis=2)  # (T, n + 5, n + 2)
+        S3 = _cubic_shift(bx, ay, k, axis=1)  # (T, n + 2, n + 2)
         S = S3[:, 1:-1, 1:-1].reshape(T, -1)
         gx = 0.5 * (S3[:, 1:-1, 2:] - S3[:, 1:-1, :-2]).reshape(T, -1)
         gy = 0.5 * (S3[:, 2:, 1:-1] - S3[:, :-2, 1:-1]).reshape(T, -1)

@@ -467,8 +467,7 @@ class TipStereo:
             a = (pos - i0)[:, None, None]
             win = band[ar, rows, np.clip(i0[:, None, None] + span, 0, Wb - 1)]  # (T, n, n + 5)
             m = n + 2
-            S3 = (_keys(a + 1) * win[:, :, 0:m] + _keys(a) * win[:, :, 1:m + 1]
-                  + _keys(1 - a) * win[:, :, 2:m + 2] + _keys(2 - a) * win[:, :, 3:m + 3])
+            S3 = _cubic_shift(win, a, m, axis=2)
             S = S3[:, :, 1:n + 1].reshape(T, -1)
             G = 0.5 * (S3[:, :, 2:] - S3[:, :, :n]).reshape(T, -1)  # dS/dpos
             # weighted least squares of tmpl ~ a S + b + c G  (c = a * delta)
@@ -486,6 +485,22 @@ class TipStereo:
                 break
         pos[~active] = np.nan
         return pos
+
+
+def _cubic_shift(x, frac, k, axis):
+    """Samples ``k`` of ``x`` along ``axis`` at ``frac`` (broadcast) past each of its first ``k`` points.
+
+    Keys' cubic convolution over the 4 taps ``i-1 .. i+2``: ``x`` holds
+    ``k + 3`` points along ``axis``, output point ``i`` lies between input
+    points ``i + 1`` and ``i + 2``.
+    """
+    def taps(j):  # a view, not a copy
+        index = [slice(None)] * x.ndim
+        index[axis] = slice(j, j + k)
+        return x[tuple(index)]
+
+    return (_keys(frac + 1) * taps(0) + _keys(frac) * taps(1)
+            + _keys(1 - frac) * taps(2) + _keys(2 - frac) * taps(3))
 
 
 def _keys(t, a=-0.5):
