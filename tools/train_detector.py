@@ -128,10 +128,8 @@ def main(argv=None):
     t0 = time.time()
     folder = render_dataset(args.n, args.seed, root=args.cache, log=log)
     ds = load_dataset(folder)
-    seconds = round(time.time() - t0, 1)
-    if seconds > 10.0 or "render_s" not in report:  # a cached dataset keeps the time its rendering took
-        report["render_s"] = seconds
-    log(f"dataset ready in {folder} ({seconds} s)")
+    report["render_s"] = round(float(ds["meta"]["seconds"]), 1)  # what rendering took, cached or not
+    log(f"dataset ready in {folder} ({time.time() - t0:.1f} s; rendered in {report['render_s']} s)")
     n = args.n
     n_val = max(2, n // 20)
     idx = np.random.default_rng(args.seed).permutation(n)
