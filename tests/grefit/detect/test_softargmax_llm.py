@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from grefit.detect.cnn import coarse_to_full, crop_origins, full_to_coarse, soft_argmax
+from grefit.detect.cnn import coarse_to_full, crop_origins, full_to_coarse, shrink, soft_argmax
 from grefit.detect.gabor import PCA, GaborBank
 from grefit.detect.llm import LocalLinearMap
 
@@ -113,3 +113,24 @@ def test_local_soft_argmax_stays_on_the_stronger_mode():
     assert np.linalg.norm(loc - [4.3, 5.6]) < 0.05
     edge = gaussian_logits([(0.2, 19.0)], 20, 20, 0.7)
     assert np.isfinite(local_soft_argmax(edge, 2).numpy()).all()
+
+
+def test_shrink_matches_one_area_resize_within_one_grey_level():
+    import cv2
+
+    rng = np.random.default_rng(3)
+    imgs = rng.integers(0, 256, (2, 96, 128, 3), dtype=np.uint8)
+    imgs[1] = cv2.GaussianBlur(imgs[1], (0, 0), 3.0)
+    for down in (2, 4, 8):
+        got = shrink(imgs, down)
+        assert got.shape == (2, 96 // down, 128 // down, 3)
+        for i in range(2):
+            ref = cv2.resize(imgs[i], (128 // down, 96 // down), interpolation=cv2.INTER_AREA)
+            assert np.abs(got[i].astype(int) - ref).max() <= 1
+    # block means by hand: a 4x4 block of constant value shrinks to that value exactly
+    flat = np.kron(rng.integers(0, 256, (1, 6, 8, 3)), np.ones((1, 4, 4, 1))).astype(np.uint8)
+    np.testing.assert_array_equal(shrink(flat, 4)[0], flat[0, ::4, ::4])
+    # a size the halvings do not divide takes one area resize, as OpenCV does it
+    odd = imgs[:, :90, :126]
+    np.testing.assert_array_equal(shrink(odd, 4)[0],
+                                  cv2.resize(odd[0], (31, 22), interpolation=cv2.INTER_AREA))
