@@ -249,9 +249,8 @@ def shrink(images, down=DOWN):
     """
     b, h, w, _ = images.shape
     size = (max(1, w // down), max(1, h // down))
-    halvings = int(np.log2(down)) if down >= 2 and down & (down - 1) == 0 else 0
-    if halvings and (w % down or h % down):
-        halvings = 0
+    # a power of two that divides the image: that many halvings (0: one resize)
+    halvings = int(down).bit_length() - 1 if down & (down - 1) == 0 and w % down == 0 and h % down == 0 else 0
     out = np.empty((b, size[1], size[0], 3), np.uint8)
     for i in range(b):
         img = images[i]
