@@ -415,40 +415,81 @@ class CNNDetector:
         close = np.argwhere(np.triu(gap < DUPLICATE_PX, 1))
         if not len(close):
             return
-        gy, gx = np.mgrid[0:heat.shape[2], 0:heat.shape[3]]
+        # each frame's pairs in turn (a pair settled first may part the next one), all frames' turns batched
+        queues = {}
         for i, k, j in close:
-            if not np.hypot(*(xy[i, k] - xy[i, j])) < DUPLICATE_PX:
-                continue  # an earlier pair of this frame moved one of them
-            spot = 0.5 * (xy[i, k] + xy[i, j])
-            taken = full_to_coarse(np.vstack([spot, xy[i, [f for f in range(N_TIPS) if f not in (k, j)]]]))
-            moved = {}
-            for f in (k, j):
-                m = heat[i, f].copy()
-                for c in taken:
-                    m[(gx - c[0]) ** 2 + (gy - c[1]) ** 2 <= EXCLUDE_CELLS ** 2] = -np.inf
-                cy, cx = np.unravel_index(np.argmax(m), m.shape)
-                start = np.repeat(coarse_to_full(np.array([[[cx, cy]]], float)), N_TIPS, axis=1)
-                if self.mid is not None:
-                    start = self._mid(imgs[i:i + 1], start)
-                fxy, fvis = self._refine(imgs, [i], start, w, h)
-                moved[f] = (fxy[0, f], fvis[0, f], np.hypot(*(fxy[0, f] - spot)) < RETURN_PX)
-            back = [f for f in (k, j) if moved[f][2]]
-            if len(back) == 1:
-                f = j if back[0] == k else k
-                xy[i, f] = moved[f][0]
-                logit[i, f] = 0.5 * (vis_coarse[i, f] + moved[f][1])
-            else:
-                logit[i, [k, j]] = -np.inf
+            queues.setdefault(int(i), []).append((int(k), int(j)))
+        gy, gx = np.mgrid[0:heat.shape[2], 0:heat.shape[3]]
+        while queues:
+            turn = []
+            for i in list(queues):
+                q = queues[i]
+                while q and not np.hypot(*(xy[i, q[0][0]] - xy[i, q[0][1]])) < DUPLICATE_PX:
+                    q.pop(0)  # an earlier pair of this frame moved one of them
+                if q:
+                    turn.append((i, *q.pop(0)))
+                if not q:
+                    del queues[i]
+            if not turn:
+                break
+            rows, starts, fingers, spots = [], [], [], []
+            for i, k, j in turn:
+                spot = 0.5 * (xy[i, k] + xy[i, j])
+                taken = full_to_coarse(np.vstack([spot, xy[i, [f for f in range(N_TIPS) if f not in (k, j)]]]))
+                for f in (k, j):
+                    m = heat[i, f].copy()
+                    for c in taken:
+                        m[(gx - c[0]) ** 2 + (gy - c[1]) ** 2 <= EXCLUDE_CELLS ** 2] = -np.inf
+                    cy, cx = np.unravel_index(np.argmax(m), m.shape)
+                    starts.append(coarse_to_full(np.array([cx, cy], float)))
+                    rows.append(i)
+                    fingers.append(f)
+                spots.append(spot)
+            rows, starts, fingers = np.array(rows), np.array(starts), np.array(fingers)
+            if self.mid is not None:
+                starts = self._mid_one(imgs, rows, starts, fingers)
+            fxy, fvis = self._refine_one(imgs, rows, starts, fingers)
+            for n, (i, k, j) in enumerate(turn):
+                moved = {}
+                for m_, f in enumerate((k, j)):
+                    r = 2 * n + m_
+                    moved[f] = (fxy[r], fvis[r], np.hypot(*(fxy[r] - spots[n])) < RETURN_PX)
+                back = [f for f in (k, j) if moved[f][2]]
+                if len(back) == 1:
+                    f = j if back[0] == k else k
+                    xy[i, f] = moved[f][0]
+                    logit[i, f] = 0.5 * (vis_coarse[i, f] + moved[f][1])
+                else:
+                    logit[i, [k, j]] = -np.inf
 
     def _mid(self, imgs, xy):
         """Stage 2 on grey half-resolution crops around ``xy`` (n, 5, 2) of ``imgs`` (n, H, W, 3)."""
-        grey = half_grey(imgs)
-        n, hh, hw = grey.shape
+        n, h, w = imgs.shape[:3]
         c = (xy - 0.5) / 2.0  # full -> half-resolution pixels
-        orig = crop_origins(c, hw, hh, MID_CROP)
-        crops = _cut_crops(grey, np.arange(n), orig, MID_CROP)
+        orig = crop_origins(c, w // 2, h // 2, MID_CROP)
+        crops = _half_grey_crops(imgs, orig, MID_CROP)
         mh, _ = self.mid(torch.from_numpy(crops.reshape(-1, 1, MID_CROP, MID_CROP)).float())
         return _own_tips(mh, orig) * 2.0 + 0.5
+
+    def _mid_one(self, imgs, rows, xy, fingers):
+        """Stage 2 for single fingers: tip ``xy`` (n, 2) of finger ``fingers`` (n,) in image ``rows`` (n,)."""
+        h, w = imgs.shape[1:3]
+        orig = crop_origins((xy - 0.5) / 2.0, w // 2, h // 2, MID_CROP)[:, None]
+        crops = _half_grey_crops(imgs[rows], orig, MID_CROP)
+        mh, _ = self.mid(torch.from_numpy(crops.reshape(-1, 1, MID_CROP, MID_CROP)).float())
+        own = mh[torch.arange(len(rows)), torch.as_tensor(fingers)][:, None]
+        return (fine_to_crop(soft_argmax(own)[:, 0]).numpy().astype(np.float64) + orig[:, 0]) * 2.0 + 0.5
+
+    def _refine_one(self, imgs, rows, xy, fingers):
+        """Stage 3 for single fingers, as :meth:`_mid_one`: new xy (n, 2) and visibility logits (n,)."""
+        h, w = imgs.shape[1:3]
+        orig = crop_origins(xy, w, h)[:, None]
+        crops = _cut_crops(imgs, rows, orig, CROP)
+        fh, fcls = self.fine(_to_tensor(crops.reshape(-1, CROP, CROP, 3)))
+        f = torch.as_tensor(fingers)
+        own = fh[torch.arange(len(rows)), f][:, None]
+        return fine_to_crop(soft_argmax(own)[:, 0]).numpy().astype(np.float64) + orig[:, 0], \
+            fcls[torch.arange(len(rows)), f].numpy()
 
     def _refine(self, imgs, idx, xy, w, h):
         """One stage-3 pass on crops centred on ``xy`` (n, 5, 2) of images ``idx``: new xy, visibility logits."""
@@ -460,15 +501,32 @@ class CNNDetector:
 
 
 def _cut_crops(images, rows, orig, size):
-    """Square crops ``size`` at ``orig`` (n, 5, 2) of ``images[rows]`` -> (n, 5, size, size[, C]) uint8.
+    """Square crops ``size`` at ``orig`` (n, m, 2) of ``images[rows]`` -> (n, m, size, size[, C]) uint8.
 
     ``rows`` picks the images without copying the whole batch.
     """
-    crops = np.empty((len(rows), N_TIPS, size, size) + images.shape[3:], np.uint8)
+    crops = np.empty((len(rows), orig.shape[1], size, size) + images.shape[3:], np.uint8)
     for j, i in enumerate(rows):
-        for k in range(N_TIPS):
+        for k in range(orig.shape[1]):
             x0, y0 = orig[j, k]
             crops[j, k] = images[i, y0:y0 + size, x0:x0 + size]
+    return crops
+
+
+def _half_grey_crops(images, orig, size):
+    """Crops of :func:`half_grey` ``images`` (n, H, W, 3) at half-resolution ``orig`` (n, m, 2) -> (n, m, size, size).
+
+    The same pixels as cutting the crops from ``half_grey(images)``, for a
+    fraction of the work: only each crop's full-resolution square (at even
+    coordinates, so the 2x2 area blocks are the same) is converted and halved.
+    """
+    crops = np.empty((len(images), orig.shape[1], size, size), np.uint8)
+    full = 2 * size
+    for j in range(len(images)):
+        for k in range(orig.shape[1]):
+            x0, y0 = 2 * orig[j, k]
+            patch = cv2.cvtColor(np.ascontiguousarray(images[j, y0:y0 + full, x0:x0 + full]), cv2.COLOR_RGB2GRAY)
+            crops[j, k] = cv2.resize(patch, (size, size), interpolation=cv2.INTER_AREA)
     return crops
 
 

@@ -120,14 +120,15 @@ def _duplicate_case(second_bump):
     det = CNNDetector(C.CoarseNet(), C.MidNet(), C.FineNet())
     tips = np.array([[100.0, 200.0], [200.0, 200.0], [300.0, 200.0], [400.0, 200.0], [500.0, 200.0]])
 
-    def snap(start):
+    def snap(start, fingers):
+        """Each finger's stage answer: its own tip when started within 60 px of it."""
         out = start.copy()
-        near = np.linalg.norm(start[0] - tips, axis=1) < 60
-        out[0, near] = tips[near]
+        near = np.linalg.norm(start - tips[fingers], axis=1) < 60
+        out[near] = tips[fingers][near]
         return out
 
-    det._mid = lambda imgs, start: start
-    det._refine = lambda imgs, idx, start, w, h: (snap(start), np.full((1, 5), 3.0))
+    det._mid_one = lambda imgs, rows, start, fingers: start
+    det._refine_one = lambda imgs, rows, start, fingers: (snap(start, fingers), np.full(len(rows), 3.0))
     heat = np.full((1, 5, 30, 40), -5.0)
     for f, (x, y) in enumerate(C.full_to_coarse(tips)):
         heat[0, f, int(round(y)), int(round(x))] = 5.0
@@ -165,3 +166,27 @@ def test_traced_networks_answer_as_the_modules_do(cnn, rendered, monkeypatch):
         np.testing.assert_allclose(t.confidence, e.confidence, atol=1e-5)
         np.testing.assert_array_equal(t.hand, e.hand)
     assert {tuple(k) for k in cnn.fine._graphs} == {(3, C.CROP, C.CROP)}
+
+
+def test_grey_crops_are_those_of_the_whole_half_grey_image(rendered):
+    from grefit.detect import cnn as C
+
+    images = np.stack([left for left, _ in rendered])
+    h, w = images.shape[1:3]
+    rng = np.random.default_rng(0)
+    orig = C.crop_origins(rng.uniform(-20, 340, (len(images), 5, 2)), w // 2, h // 2, C.MID_CROP)  # some at the borders
+    whole = C._cut_crops(C.half_grey(images), np.arange(len(images)), orig, C.MID_CROP)
+    np.testing.assert_array_equal(C._half_grey_crops(images, orig, C.MID_CROP), whole)
+
+
+def test_single_finger_stages_answer_as_the_five_crop_ones(cnn, rendered):
+    images = np.stack([left for left, _ in rendered])
+    h, w = images.shape[1:3]
+    xy = np.stack([lab["pixels_left"] for _, lab in rendered]) + 3.0
+    mid5 = cnn._mid(images, xy)
+    fine5, vis5 = cnn._refine(images, np.arange(len(images)), xy, w, h)
+    rows, fingers = np.nonzero(np.ones(xy.shape[:2], bool))
+    np.testing.assert_allclose(cnn._mid_one(images, rows, xy[rows, fingers], fingers), mid5[rows, fingers], atol=1e-4)
+    fine1, vis1 = cnn._refine_one(images, rows, xy[rows, fingers], fingers)
+    np.testing.assert_allclose(fine1, fine5[rows, fingers], atol=1e-4)
+    np.testing.assert_allclose(vis1, vis5[rows, fingers], atol=1e-4)
