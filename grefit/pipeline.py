@@ -2,25 +2,33 @@
 
 Per batch of consecutive frames (batched where it pays):
 
-1. detect  -- the fingertip detector on the left images, one batched call
-   (and, for the right-view check, its quick passes on the right images);
-2. stereo  -- local disparity at each detected tip (:class:`grefit.stereo.TipStereo`,
-   all tips of the batch at once), triangulated and moved into the hand frame
-   by the palm placement.  With the right-view check the match must lie within
-   ``RIGHT_CHECK_PX`` of the disparity between the tip's detections in the
-   two views: the commonest false match, a neighbouring finger's tip further
-   along the epipolar line, is then out of reach;
+1. detect  -- the fingertip detector, one batched call per view: on the left
+   and the right images (``stereo_mode="tips"``, the default), or on the left
+   images and, for the right-view check, its quick passes on the right ones
+   (``stereo_mode="template"``);
+2. stereo  -- the disparity at each detected tip (:class:`grefit.stereo.TipStereo`,
+   all tips of the batch at once): the difference of the tip's rectified x in
+   the two views, on one epipolar row (``tips``), or template matching round
+   the left-view tip (``template``; with the right-view check the match must
+   lie within ``RIGHT_CHECK_PX`` of the disparity between the tip's
+   detections in the two views: the commonest false match, a neighbouring
+   finger's tip further along the epipolar line, is then out of reach);
+   triangulated and moved into the hand frame by the palm placement;
 3. PSOM    -- the five finger PSOMs (:class:`grefit.posture.HandPosture`),
-   each batched over the frames, warm-started from the previous frame; a tip
-   that was not found keeps its digit's last angles and is flagged.
+   each batched over the frames, warm-started from the previous frame, fed
+   the 3-D fingertip (``tips``) or the point template stereo observes beside
+   it (``template``); a tip that was not found keeps its digit's last angles
+   and is flagged.
 
 Mono mode skips stage 2: the left-image pixels go to the PSOMs' pixel
 embedding under the tendon coupling (:meth:`HandPosture.solve_mono`).
 
 :func:`load_detector` turns a detector name into a detector; a "detector" is
-anything with ``detect(images) -> Detections`` (:mod:`grefit.detect`); one
-that also has ``detect_right(images)`` (the same tips in the right view, for
-the check; the CNN's coarse and mid stages) gets the right-view check.
+anything with ``detect(images) -> Detections`` (:mod:`grefit.detect`).  For
+``tips`` it runs on both views, or ``detect_pair(lefts, rights)`` does, where
+the detector has it (:class:`LabelsDetector`); for ``template`` one that also
+has ``detect_right(images)`` (the same tips in the right view, for the check;
+the CNN's coarse and mid stages) gets the right-view check.
 """
 
 from __future__ import annotations
@@ -32,10 +40,10 @@ from pathlib import Path
 import numpy as np
 
 from .posture import HandPosture, PostureTracker
-from .stereo import TipStereo, depth_range_for, to_camera, to_hand
+from .stereo import DEFAULT_STEREO_MODE, STEREO_MODES, TipStereo, depth_range_for, to_camera, to_hand
 
 __all__ = ["Pipeline", "FrameResults", "LabelsDetector", "load_detector", "load_stereo_calibration", "DETECTORS",
-           "palm_centre_hand", "STEREO_CALIBRATION_PATH"]
+           "palm_centre_hand", "STEREO_CALIBRATION_PATH", "STEREO_MODES", "DEFAULT_STEREO_MODE"]
 
 #: detector names accepted by :func:`load_detector`
 DETECTORS = ("cnn", "llm")
@@ -66,6 +74,7 @@ MIN_DETECTION_CONFIDENCE = 0.5
 #: the check 1041 tips measured at 1.98 mm mean (99th percentile 16 mm); 6 px
 #: 1111 at 1.81 mm (9.4); 4 px 1047 at 1.66 mm (6.4); 3 px 916 at 1.56 mm (5.5).
 RIGHT_CHECK_PX = 4.0
+
 
 
 def load_detector(name="cnn", path=None):
@@ -138,6 +147,15 @@ class LabelsDetector:
             return None
         idx = self._last
         return self._detections(self.xy_right[idx], self.visible_right[idx].astype(float), np.ones(len(idx), bool))
+
+    def detect_pair(self, lefts, rights):
+        """The labelled tips of the next frames in both views (for ``stereo_mode='tips'``)."""
+        left = self.detect(lefts)
+        right = self.detect_right(rights)
+        if right is None:
+            raise ValueError("the labels hold no right-view pixels (pixels_right, visible_right), which "
+                             "stereo_mode 'tips' needs; use the template stereo instead")
+        return left, right
 
 
 def load_stereo_calibration(path=None):
@@ -237,13 +255,19 @@ class Pipeline:
         Rounds of analysis-by-synthesis refinement of the fingertips (0: none;
         each round renders the estimate in both views).  See :meth:`_refine`.
     right_check : bool
-        Check each stereo match against the tip's detection in the right
-        view (:data:`RIGHT_CHECK_PX`), where the detector offers
+        Template stereo: check each match against the tip's detection in the
+        right view (:data:`RIGHT_CHECK_PX`), where the detector offers
         ``detect_right`` or right detections are passed to :meth:`process`.
+    stereo_mode : {"tips", "template"}
+        Where the disparity comes from (see :data:`STEREO_MODES`): ``tips``
+        locates every tip in both views with the detector and triangulates
+        the pair (:meth:`TipStereo.triangulate_pairs`); ``template`` matches
+        a template round the left-view tip along the epipolar line
+        (:meth:`TipStereo.measure`).
     """
 
     def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None,
-                 tip_depth_mix=None, refine=0, right_check=True):
+                 tip_depth_mix=None, refine=0, right_check=True, stereo_mode=DEFAULT_STEREO_MODE):
         from .hand import HandModel
 
         self.rig = rig
@@ -258,7 +282,11 @@ class Pipeline:
         elif not posture.placed:
             raise ValueError("the pipeline needs a HandPosture built with its rig and palm_pose")
         self.posture = posture
-        self.mode = "mono" if self.mono else "observed"
+        if stereo_mode not in STEREO_MODES:
+            raise ValueError(f"stereo_mode must be one of {', '.join(STEREO_MODES)}, got {stereo_mode!r}")
+        self.stereo_mode = stereo_mode
+        self.two_view = stereo_mode == "tips" and not self.mono
+        self.mode = "mono" if self.mono else ("tip" if self.two_view else "observed")
         self.tracker = PostureTracker(posture, mode=self.mode)
         opts = {"depth_range": depth_range_for(palm_pose)}
         opts.update(calib.get("stereo_options", {}))
@@ -329,6 +357,18 @@ class Pipeline:
         """Forget the frame-to-frame state (warm starts, held angles)."""
         self.tracker = PostureTracker(self.posture, mode=self.mode)
 
+    def _detect_views(self, lefts, rights, detections=None):
+        """The tips in both views for ``stereo_mode='tips'``: (left, right) :class:`Detections`.
+
+        A detector with ``detect_pair(lefts, rights)`` does both at once;
+        otherwise ``detect`` runs on each view (``detections``, when given,
+        stand for the left view's).
+        """
+        if detections is None and hasattr(self.detector, "detect_pair"):
+            return self.detector.detect_pair(lefts, rights)
+        left = self.detector.detect(lefts) if detections is None else detections
+        return left, self.detector.detect(rights)
+
     def _disparity_limits(self, xy, det_ok, right):
         """Per tip the disparity range (B, 5, 2) the right-view detections allow; NaN: no limit."""
         B = xy.shape[0]
@@ -372,12 +412,17 @@ class Pipeline:
         B = lefts.shape[0]
         frames = np.asarray(frames).reshape(B)
         t0 = time.perf_counter()
-        if detections is None:
-            if self.detector is None:
-                raise ValueError("no detector: pass detections or construct the Pipeline with one")
+        if self.two_view and rights is None:
+            raise ValueError("stereo mode needs the right images")
+        if (detections is None or (self.two_view and right_detections is None)) and self.detector is None:
+            raise ValueError("no detector: pass detections (and, for stereo_mode='tips', right_detections) "
+                             "or construct the Pipeline with one")
+        if self.two_view and right_detections is None:
+            detections, right_detections = self._detect_views(lefts, np.asarray(rights), detections)
+        elif detections is None:
             detections = self.detector.detect(lefts)
-        if (self.right_check and not self.mono and rights is not None and right_detections is None
-                and hasattr(self.detector, "detect_right")):
+        if (self.right_check and not self.mono and not self.two_view and rights is not None
+                and right_detections is None and hasattr(self.detector, "detect_right")):
             right_detections = self.detector.detect_right(np.asarray(rights))
         t1 = time.perf_counter()
         xy = np.asarray(detections.xy, dtype=float).reshape(B, 5, 2)
@@ -389,6 +434,15 @@ class Pipeline:
             found = det_ok
             st_conf = np.ones((B, 5))
             t2 = time.perf_counter()
+        elif self.two_view:
+            rxy = np.asarray(right_detections.xy, dtype=float).reshape(B, 5, 2)
+            r_conf = np.asarray(right_detections.confidence, dtype=float).reshape(B, 5)
+            r_ok = np.asarray(right_detections.hand, dtype=bool).reshape(B)[:, None] & (r_conf >= MIN_DETECTION_CONFIDENCE)
+            m = self.stereo.triangulate_pairs(xy, rxy, valid=det_ok & r_ok)
+            t2 = time.perf_counter()
+            found = det_ok & m.ok
+            meas = to_hand(m.points_cam, self.palm_pose)
+            st_conf = np.where(m.ok, r_conf, 0.0)
         else:
             if rights is None:
                 raise ValueError("stereo mode needs the right images")
@@ -399,12 +453,13 @@ class Pipeline:
             found = det_ok & m.ok
             meas = to_hand(m.points_cam, self.palm_pose)
             st_conf = m.confidence
-        mode = "mono" if self.mono else "observed"
+        mode = self.mode
         t_ref = 0.0
         if self.refine and not self.mono:
             # a first estimate, then analysis by synthesis: corrected 3-D fingertips in tip mode
             s0, prev = (self.tracker.last_s, self.tracker.last_angles) if warm else (None, None)
-            first = self.posture.solve_observed(meas, s0=s0, found=found, prev_angles=prev)
+            solve_first = self.posture.solve if self.two_view else self.posture.solve_observed
+            first = solve_first(meas, s0=s0, found=found, prev_angles=prev)
             tr = time.perf_counter()
             meas, found, points = self._refine(lefts, np.asarray(rights), first, found & first.found)
             t_ref = time.perf_counter() - tr

@@ -1,4 +1,9 @@
-"""Local stereo at the fingertips: disparity by template matching, 3-D tips.
+"""Local stereo at the fingertips: 3-D tips from the disparity at each tip.
+
+Two ways to the disparity (:data:`STEREO_MODES`): the tip found in both views
+by the detector (:meth:`TipStereo.triangulate_pairs`: the difference of the
+rectified x coordinates, with an epipolar-row and a depth-range check), or
+template matching round the left-view tip (:meth:`TipStereo.measure`, below).
 
 For each fingertip detected in the left image the local disparity is
 measured along its epipolar line (Nölker & Ritter: "the local stereo
@@ -40,9 +45,26 @@ import cv2
 import numpy as np
 import scipy.fft as sfft
 
-__all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera"]
+__all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera", "depth_range_for", "EPIPOLAR_PX", "STEREO_MODES",
+           "DEFAULT_STEREO_MODE"]
 
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+#: :meth:`TipStereo.triangulate_pairs`: the largest row disagreement (pixels) of a
+#: tip located in both rectified views.  Measured on 200 rendered postures (CNN
+#: tips in both views): 3 px kept 881 tips at 0.99 mm end to end, 2 px 867 at
+#: 0.97 mm (max 8.8), 1 px 802 at 0.93 mm.
+EPIPOLAR_PX = 2.0
+
+#: Where the stereo stage's disparity comes from.  ``tips``: the detector
+#: locates each tip in both views and the pair is triangulated (the detector
+#: is trained to find the pole of the fingertip's cap, the same 3-D point in
+#: either view, so the occlusion edge does not bias the depth); ``template``:
+#: a template round the left-view tip is matched along the epipolar line.
+#: Measured on 200 rendered postures with CNN tips: ``tips`` 867 tips at
+#: 0.97 mm end to end (max 8.8 mm), ``template`` 692 at 1.58 mm (max 12.6).
+STEREO_MODES = ("tips", "template")
+DEFAULT_STEREO_MODE = "tips"
 
 
 @dataclass
@@ -222,6 +244,63 @@ class TipStereo:
         return self.fB / P[:, 2] + self.doff
 
     # -- measurement ----------------------------------------------------------
+
+    def triangulate_pairs(self, left_px, right_px, valid=None, epipolar_px=EPIPOLAR_PX):
+        """3-D tips from the same tips located in both images (no image matching).
+
+        The disparity is the difference of the two rectified x coordinates.
+        A pair counts (``ok``) when both pixels are finite, their rectified
+        rows agree within ``epipolar_px`` (a tip found on another finger in
+        one view seldom lies on the same row) and the disparity lies in the
+        working depth range.
+
+        Parameters
+        ----------
+        left_px, right_px : (n, 2) or (B, n, 2) float
+            Tip pixels in the (unrectified) left and right images; NaN: none.
+        valid : (n,) or (B, n) bool, optional
+            Pairs to use (default: all finite ones).
+        epipolar_px : float
+            Largest row disagreement of the rectified pair, pixels.
+
+        Returns
+        -------
+        StereoMeasurement
+            ``lr_error`` holds the row disagreement (pixels), ``score`` is NaN
+            and ``confidence`` is 1 where ``ok``.
+        """
+        lp = np.asarray(left_px, dtype=np.float64)
+        rp = np.asarray(right_px, dtype=np.float64)
+        if lp.shape != rp.shape or lp.shape[-1:] != (2,) or lp.ndim not in (2, 3):
+            raise ValueError(f"left_px and right_px must both have shape (n, 2) or (B, n, 2), "
+                             f"got {lp.shape} and {rp.shape}")
+        if not epipolar_px > 0:
+            raise ValueError(f"epipolar_px must be positive, got {epipolar_px!r}")
+        B = 1 if lp.ndim == 2 else lp.shape[0]
+        lp, rp = lp.reshape(B, -1, 2), rp.reshape(B, -1, 2)
+        nt = lp.shape[1]
+        sel = np.all(np.isfinite(lp), axis=2) & np.all(np.isfinite(rp), axis=2)
+        if valid is not None:
+            sel &= np.broadcast_to(np.asarray(valid, dtype=bool).reshape(B, -1), (B, nt))
+        out = StereoMeasurement(np.full((B, nt, 3), np.nan), np.full((B, nt), np.nan), np.full((B, nt), np.nan),
+                                np.full((B, nt), np.nan), np.zeros((B, nt), bool), np.zeros((B, nt)),
+                                np.full((B, nt, 2), np.nan))
+        if not np.any(sel):
+            return out
+        rl = self.rectify_points(lp[sel])
+        rr = self.rectify_points(rp[sel], view="right")
+        d = rl[:, 0] - rr[:, 0]
+        dy = np.abs(rl[:, 1] - rr[:, 1])
+        ok = (dy <= epipolar_px) & (d >= self.fB / self.depth_range[1] + self.doff) & (
+            d <= self.fB / self.depth_range[0] + self.doff)
+        out.rectified_px[sel] = rl
+        out.disparity[sel] = d
+        out.lr_error[sel] = dy
+        out.ok[sel] = ok
+        out.confidence[sel] = ok.astype(float)
+        good = out.ok
+        out.points_cam[good] = self.triangulate(out.rectified_px[good], out.disparity[good])
+        return out
 
     def measure(self, left_rgb, right_rgb, tips_left_px, valid=None, inward_px=None, disparity_range=None):
         """Measure fingertips in one stereo pair or a batch of pairs.

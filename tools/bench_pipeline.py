@@ -13,11 +13,13 @@ It prints a table (or ``--json``) with frames per second, milliseconds per
 frame, and the ratio of the process time to decoding alone.
 
     .venv/bin/python tools/bench_pipeline.py [--frames 300] [--detector cnn|llm|labels] [--batch 32]
-                                             [--refine N] [--no-right-check] [--json]
+                                             [--refine N] [--stereo tips|template] [--no-right-check] [--json]
 
 ``--detector labels`` feeds the clip's true tip pixels (no detector cost).
-The detect stage includes the right-view check's quick passes on the right
-images unless ``--no-right-check``; ``--refine N`` adds the refinement stage.
+The detect stage holds the detection in both views: with ``--stereo tips``
+(the default) the full detector on each, with ``--stereo template`` the
+right-view check's quick passes on the right images (unless
+``--no-right-check``); ``--refine N`` adds the refinement stage.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def make_clip(folder, frames, seed, fresh):
     return folder
 
 
-def bench(folder, detector, batch, render_frames, refine=0, right_check=True):
+def bench(folder, detector, batch, render_frames, refine=0, right_check=True, stereo="tips"):
     from grefit.pipeline import LabelsDetector, Pipeline, load_detector
     from grefit.rig import default_palm_pose
     from grefit.rig import StereoRig
@@ -63,7 +65,7 @@ def bench(folder, detector, batch, render_frames, refine=0, right_check=True):
         n_dec = sum(len(idx) for idx, _, _ in reader.batches(batch))
     t_decode = time.perf_counter() - t0
     det = LabelsDetector(folder / "labels.json") if detector == "labels" else load_detector(detector)
-    pipe = Pipeline(rig, palm, det, refine=refine, right_check=right_check)
+    pipe = Pipeline(rig, palm, det, refine=refine, right_check=right_check, stereo_mode=stereo)
     # warm-up on a few frames (model load, first-call allocations), then reset
     with open_stereo(left, right) as reader:
         idx, l, r = next(iter(reader.batches(batch)))
@@ -98,6 +100,7 @@ def bench(folder, detector, batch, render_frames, refine=0, right_check=True):
         "detector": detector,
         "refine": refine,
         "right_check": right_check,
+        "stereo": stereo,
         "cpu_count": os.cpu_count(),
         "decode_only_fps": n_dec / t_decode,
         "process_fps": n / t_process,
@@ -122,19 +125,22 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--render-frames", type=int, default=30)
     ap.add_argument("--refine", type=int, default=0, help="analysis-by-synthesis rounds (default 0)")
-    ap.add_argument("--no-right-check", action="store_true", help="without the right-view check")
+    ap.add_argument("--no-right-check", action="store_true", help="--stereo template without the right-view check")
+    ap.add_argument("--stereo", choices=("tips", "template"), default="tips", help="disparity source (default tips)")
     ap.add_argument("--clip", default=str(ROOT / "out" / "bench_clip"))
     ap.add_argument("--fresh", action="store_true", help="synthesise the clip anew")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     folder = make_clip(args.clip, args.frames, args.seed, args.fresh)
-    r = bench(Path(folder), args.detector, args.batch, args.render_frames, args.refine, not args.no_right_check)
+    r = bench(Path(folder), args.detector, args.batch, args.render_frames, args.refine, not args.no_right_check,
+              args.stereo)
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
     ms = r["ms_per_frame"]
     print(f"{r['frames']} stereo pairs 640x480, batch {r['batch']}, detector {r['detector']}, refine {r['refine']}, "
-          f"right-view check {'on' if r['right_check'] else 'off'}, {r['cpu_count']} CPUs")
+          f"stereo {r['stereo']}{', right-view check ' + ('on' if r['right_check'] else 'off') if r['stereo'] == 'template' else ''}, "
+          f"{r['cpu_count']} CPUs")
     print(f"{'stage':<14}{'ms/frame':>10}")
     for k in ("decode", "detect", "stereo", "psom", "refine", "render"):
         print(f"{k:<14}{ms[k]:>10.2f}")

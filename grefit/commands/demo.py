@@ -19,6 +19,8 @@ import numpy as np
 
 from psom._cli import UsageError
 
+from ..stereo import DEFAULT_STEREO_MODE
+
 
 def add_arguments(p):
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
@@ -81,7 +83,7 @@ def run(args):
                                        rig=str(out / "rig.yaml"), palm=None, out=str(out), render=True, mono=False,
                                        force=True, detector="cnn" if oracle else args.detector,
                                        labels=str(out / "labels.json") if oracle else None, refine=0, batch=32,
-                                       no_right_check=False,
+                                       no_right_check=False, stereo=DEFAULT_STEREO_MODE,
                                        quiet=args.quiet))
     acc = clip_accuracy(out)
     summary = json.loads((out / "summary.json").read_text())

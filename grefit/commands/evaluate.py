@@ -16,6 +16,8 @@ import json
 
 from psom._cli import UsageError
 
+from ..stereo import DEFAULT_STEREO_MODE, STEREO_MODES
+
 
 def add_arguments(p):
     p.add_argument("--n", type=int, default=1000, metavar="N", help="random postures (default 1000)")
@@ -27,7 +29,11 @@ def add_arguments(p):
                    help="fingertip detector; oracle = the renderer's true tip pixels (default cnn)")
     p.add_argument("--mono", action="store_true", help="mono mode (random postures then follow the tendon coupling)")
     p.add_argument("--refine", type=int, default=0, metavar="N", help="analysis-by-synthesis rounds (default 0)")
-    p.add_argument("--no-right-check", action="store_true", help="skip the right-view check of the stereo matches")
+    p.add_argument("--no-right-check", action="store_true",
+                   help="with --stereo template: skip the right-view check of the matches")
+    p.add_argument("--stereo", choices=STEREO_MODES, default=DEFAULT_STEREO_MODE,
+                   help="disparity source: tips = the detector's tips in both views, triangulated; template = "
+                        "template matching round the left tip along the epipolar line (default %(default)s)")
     p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="render background")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -80,7 +86,8 @@ def run(args):
         summary = evaluate_postures(np.asarray(angles), rig, palm, detector=args.detector, mono=args.mono,
                                     style=style, progress=not args.quiet, hand=hand,
                                     pipeline_options={"refine": args.refine,
-                                                      "right_check": not args.no_right_check})
+                                                      "right_check": not args.no_right_check,
+                                                      "stereo_mode": args.stereo})
     except FileNotFoundError as e:
         raise UsageError(f"detector: {e}") from None
     except RenderError as e:

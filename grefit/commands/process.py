@@ -30,6 +30,8 @@ import numpy as np
 
 from psom._cli import UsageError
 
+from ..stereo import DEFAULT_STEREO_MODE, STEREO_MODES
+
 OUTPUTS = ("angles.csv", "fingertips.csv", "summary.json")
 VIDEO = "reconstruction.mp4"
 PARTIAL = ".partial"
@@ -56,8 +58,11 @@ def add_arguments(p):
                    help="rounds of analysis-by-synthesis refinement of the stereo fingertips (default 0; each "
                         "renders the estimate in both views: more accurate, several times slower)")
     p.add_argument("--no-right-check", action="store_true",
-                   help="skip the right-view check of the stereo matches (the detector's quick passes on the right "
-                        "images; a little faster, more false matches)")
+                   help="with --stereo template: skip the right-view check of the matches (the detector's quick "
+                        "passes on the right images; a little faster, more false matches)")
+    p.add_argument("--stereo", choices=STEREO_MODES, default=DEFAULT_STEREO_MODE,
+                   help="disparity source: tips = the detector's tips in both views, triangulated; template = "
+                        "template matching round the left tip along the epipolar line (default %(default)s)")
     p.add_argument("--batch", type=int, default=32, metavar="N", help="frames per batch (default 32)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -124,6 +129,7 @@ def prepare(args):
         "batch": int(args.batch),
         "refine": int(args.refine),
         "right_check": not args.no_right_check,
+        "stereo": "mono" if args.mono else args.stereo,
     }
     return rig, palm, reader, out, outputs, key
 
@@ -277,6 +283,7 @@ def build_summary(args, key, rows, times, reader, hand):
         "detector": key["detector"],
         "refine": key["refine"],
         "right_check": key["right_check"],
+        "stereo": key["stereo"],
         "n_frames": int(n),
         "video_fps": reader.fps,
         "frames_without_hand": no_hand,
@@ -320,7 +327,7 @@ def run(args):
     ckpt.start()
     hand = HandModel()
     pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono, refine=args.refine,
-                    right_check=not args.no_right_check)
+                    right_check=not args.no_right_check, stereo_mode=args.stereo)
     if state is not None:
         pipe.tracker.set_state(state)
     start = 0 if resumed is None else int(resumed["frames"][-1]) + 1

@@ -24,6 +24,8 @@ class LabelDetector:
         doc = json.loads(open(labels_path).read())
         self.xy = np.array([f["pixels_left"] for f in doc["frames"]], float)
         self.vis = np.array([f["visible"] for f in doc["frames"]], bool)
+        self.xy_right = np.array([f["pixels_right"] for f in doc["frames"]], float)
+        self.vis_right = np.array([f["visible_right"] for f in doc["frames"]], bool)
         self.no_hand = set(no_hand)
         self.interrupt_at = interrupt_at
         self.i = start
@@ -35,7 +37,13 @@ class LabelDetector:
         idx = np.arange(self.i, self.i + b)
         self.i += b
         hand = np.array([i not in self.no_hand for i in idx])
+        self.last = idx, hand
         return Detections(self.xy[idx], self.vis[idx].astype(float) * hand[:, None], hand)
+
+    def detect_pair(self, lefts, rights):
+        left = self.detect(lefts)
+        idx, hand = self.last
+        return left, Detections(self.xy_right[idx], self.vis_right[idx].astype(float) * hand[:, None], hand)
 
 
 @pytest.fixture(scope="module")

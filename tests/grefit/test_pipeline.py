@@ -30,16 +30,24 @@ def oracle(labels):
     return Detections(px, vis.astype(float), np.ones(len(labels), bool))
 
 
-def test_pipeline_from_rendered_pixels(rendered):
+def oracle_right(labels):
+    px = np.stack([l["pixels_right"] for l in labels]).astype(float)
+    vis = np.stack([l["visible_right"] for l in labels])
+    return Detections(px, vis.astype(float), np.ones(len(labels), bool))
+
+
+@pytest.mark.parametrize("mode, median_mm", [("template", 3.0), ("tips", 0.5)])
+def test_pipeline_from_rendered_pixels(rendered, mode, median_mm):
     rig, palm, angles, lefts, rights, labels = rendered
-    pipe = Pipeline(rig, palm)
-    res = pipe.process(np.arange(16), lefts, rights, detections=oracle(labels), warm=False)
+    pipe = Pipeline(rig, palm, stereo_mode=mode)
+    res = pipe.process(np.arange(16), lefts, rights, detections=oracle(labels), warm=False,
+                       right_detections=oracle_right(labels) if mode == "tips" else None)
     vis = np.stack([l["visible"] & l["visible_right"] for l in labels])
     gt = np.stack([l["fingertips_cam"] for l in labels])
     err = 1000.0 * np.linalg.norm(res.tips_cam - gt, axis=2)
     used = res.found & vis
     assert used.sum() >= 0.6 * vis.sum()
-    assert np.median(err[used]) < 3.0
+    assert np.median(err[used]) < median_mm
     assert HAND.within_limits(res.angles_deg).all() and HAND.is_coupled(res.angles_deg).all()
     assert np.all(res.confidence[~res.found] == 0) and np.all(res.confidence[res.found] > 0)
     assert np.isnan(res.measured_cam[~res.found]).all()
@@ -55,7 +63,8 @@ def test_refinement_by_synthesis_improves_the_tips(rendered):
     gt = np.stack([l["fingertips_cam"] for l in labels])
     errs = {}
     for r in (0, 1):
-        res = Pipeline(rig, palm, refine=r).process(np.arange(30), lefts, rights, detections=det, warm=False)
+        res = Pipeline(rig, palm, refine=r, stereo_mode="template").process(np.arange(30), lefts, rights,
+                                                                             detections=det, warm=False)
         used = res.found & vis
         assert used.sum() >= 0.5 * vis.sum()
         errs[r] = np.mean(1000.0 * np.linalg.norm(res.tips_cam - gt, axis=2)[used])
@@ -124,7 +133,7 @@ def test_right_view_check_limits_the_stereo_match(rendered):
     right = Detections(np.stack([l["pixels_right"] for l in labels]).astype(float),
                        np.stack([l["visible_right"] for l in labels]).astype(float), np.ones(16, bool))
     vis = np.stack([l["visible"] & l["visible_right"] for l in labels])
-    pipe = Pipeline(rig, palm)
+    pipe = Pipeline(rig, palm, stereo_mode="template")
     lim = pipe._disparity_limits(det.xy, vis, right)
     d = det.xy[..., 0] - right.xy[..., 0]  # the default rig's rectification is the identity
     np.testing.assert_allclose(lim[vis], np.stack([d - RIGHT_CHECK_PX, d + RIGHT_CHECK_PX], -1)[vis])
@@ -133,19 +142,50 @@ def test_right_view_check_limits_the_stereo_match(rendered):
     assert checked.found[vis].mean() > 0.6
     # right-view tips 12 px off: the true disparity is out of the allowed range, nothing passes
     off = Detections(right.xy - [12.0, 0.0], right.confidence, right.hand)
-    wrong = Pipeline(rig, palm).process(np.arange(16), lefts, rights, detections=det, warm=False, right_detections=off)
+    wrong = Pipeline(rig, palm, stereo_mode="template").process(np.arange(16), lefts, rights, detections=det,
+                                                                warm=False, right_detections=off)
     assert wrong.found[vis].mean() < 0.1
-    unchecked = Pipeline(rig, palm, right_check=False).process(np.arange(16), lefts, rights, detections=det,
-                                                               warm=False, right_detections=off)
+    unchecked = Pipeline(rig, palm, right_check=False, stereo_mode="template").process(
+        np.arange(16), lefts, rights, detections=det, warm=False, right_detections=off)
     assert unchecked.found[vis].mean() > 0.5
+
+
+def test_two_view_tips_refuse_a_right_tip_off_the_row_or_on_another_finger(rendered):
+    rig, palm, angles, lefts, rights, labels = rendered
+    det, right = oracle(labels), oracle_right(labels)
+    vis = np.stack([l["visible"] & l["visible_right"] for l in labels])
+    pipe = Pipeline(rig, palm)
+    assert pipe.stereo_mode == "tips"
+    good = pipe.process(np.arange(16), lefts, rights, detections=det, right_detections=right, warm=False)
+    assert good.found[vis].mean() > 0.8
+    # the same tips 3 px lower in the right view: off the epipolar row, nothing is measured
+    low = Detections(right.xy + [0.0, 3.0], right.confidence, right.hand)
+    off_row = pipe.process(np.arange(16), lefts, rights, detections=det, right_detections=low, warm=False)
+    assert not off_row.found.any()
+    # every right-view answer on the neighbouring finger's tip: wrong depths, which the PSOMs cannot reach
+    swapped = Detections(right.xy[:, [1, 2, 3, 4, 0]], right.confidence[:, [1, 2, 3, 4, 0]], right.hand)
+    swapped.xy[..., 1] = right.xy[..., 1]  # and on the right row, so only the disparity is wrong
+    wrong = pipe.process(np.arange(16), lefts, rights, detections=det, right_detections=swapped, warm=False)
+    assert wrong.found[vis].mean() < 0.15
+
+
+def test_two_view_tips_need_right_detections_or_a_detector(rendered):
+    rig, palm, angles, lefts, rights, labels = rendered
+    with pytest.raises(ValueError, match="right_detections"):
+        Pipeline(rig, palm).process(np.arange(16), lefts, rights, detections=oracle(labels))
+    with pytest.raises(ValueError, match="right images"):
+        Pipeline(rig, palm).process(np.arange(16), lefts, None, detections=oracle(labels),
+                                    right_detections=oracle_right(labels))
+    with pytest.raises(ValueError, match="stereo_mode"):
+        Pipeline(rig, palm, stereo_mode="sgbm")
 
 
 def test_no_hand_frames_hold_the_posture(rendered):
     rig, palm, angles, lefts, rights, labels = rendered
     pipe = Pipeline(rig, palm)
-    det = oracle(labels[:4])
+    det, right = oracle(labels[:4]), oracle_right(labels[:4])
     det.hand[1:3] = False
-    res = pipe.process(np.arange(4), lefts[:4], rights[:4], detections=det)
+    res = pipe.process(np.arange(4), lefts[:4], rights[:4], detections=det, right_detections=right)
     assert not res.found[1:3].any()
     assert np.allclose(res.angles_deg[1], res.angles_deg[0]) and np.allclose(res.angles_deg[2], res.angles_deg[0])
     assert not res.hand[1] and res.hand[3]

@@ -213,3 +213,46 @@ def test_disparity_range_picks_among_repeated_patterns():
     assert mixed.ok[0].tolist() == [True, False, True]
     with pytest.raises(ValueError, match="disparity_range"):
         st.measure(left, right, tips, disparity_range=np.zeros((2, 2)))
+
+
+def verged_rig():
+    R = cv2.Rodrigues(np.array([0.0, np.radians(3.0), 0.01]))[0]
+    K2 = K.copy()
+    K2[0, 0] = K2[1, 1] = 810.0
+    return StereoRig(K, np.array([-0.05, 0.01, 0, 0, 0]), K2, np.array([-0.04, 0.008, 0, 0, 0]), R,
+                     np.array([-0.06, 0.002, 0.001]), (W, H))
+
+
+@pytest.mark.parametrize("make_rig", [plain_rig, verged_rig])
+def test_triangulate_pairs_recovers_points_seen_in_both_views(make_rig):
+    rig = make_rig()
+    rng = np.random.default_rng(2)
+    pts = np.concatenate([rng.uniform(-0.08, 0.08, (3, 5, 2)), rng.uniform(0.3, 0.5, (3, 5, 1))], axis=2)
+    # the two pixels of each point by OpenCV's own projection with distortion
+    rvec, _ = cv2.Rodrigues(rig.R)
+    pl = cv2.projectPoints(pts.reshape(-1, 3), np.zeros(3), np.zeros(3), rig.K1, rig.D1)[0].reshape(3, 5, 2)
+    pr = cv2.projectPoints(pts.reshape(-1, 3), rvec, np.asarray(rig.T, float), rig.K2, rig.D2)[0].reshape(3, 5, 2)
+    st = TipStereo(rig, depth_range=(0.2, 0.7))
+    m = st.triangulate_pairs(pl, pr)
+    assert m.ok.all() and m.lr_error.max() < 1e-3
+    np.testing.assert_allclose(m.points_cam, pts, atol=1e-6)
+    # one pair: (n, 2) in, batch axis of 1 out
+    one = st.triangulate_pairs(pl[0], pr[0])
+    np.testing.assert_allclose(one.points_cam[0], pts[0], atol=1e-6)
+
+
+def test_triangulate_pairs_checks_the_row_and_the_depth_range():
+    st = TipStereo(plain_rig(), depth_range=(0.3, 0.5))
+    left = np.array([[300.0, 200.0], [300.0, 200.0], [300.0, 200.0], [300.0, 200.0], [np.nan, 1.0]])
+    # disparities 120 px (z = 0.4 m), the same 2.5 px off the row, 200 px (0.24 m: too near), 40 px (1.2 m: too far)
+    right = np.array([[180.0, 201.0], [180.0, 202.5], [100.0, 200.0], [260.0, 200.0], [100.0, 1.0]])
+    m = st.triangulate_pairs(left, right)
+    assert m.ok[0].tolist() == [True, False, False, False, False]
+    assert m.points_cam[0, 0, 2] == pytest.approx(800.0 * 0.06 / 120.0)
+    assert np.isnan(m.points_cam[0, 1:]).all()
+    assert st.triangulate_pairs(left, right, epipolar_px=3.0).ok[0].tolist() == [True, True, False, False, False]
+    assert not st.triangulate_pairs(left, right, valid=[False] * 5).ok.any()
+    with pytest.raises(ValueError, match="right_px"):
+        st.triangulate_pairs(left, right[:4])
+    with pytest.raises(ValueError, match="epipolar_px"):
+        st.triangulate_pairs(left, right, epipolar_px=0)
