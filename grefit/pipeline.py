@@ -258,12 +258,14 @@ class Pipeline:
         Template stereo: check each match against the tip's detection in the
         right view (:data:`RIGHT_CHECK_PX`), where the detector offers
         ``detect_right`` or right detections are passed to :meth:`process`.
-    stereo_mode : {"tips", "template"}
+    stereo_mode : {"tips", "fused", "template"}
         Where the disparity comes from (see :data:`STEREO_MODES`): ``tips``
         locates every tip in both views with the detector and triangulates
         the pair (:meth:`TipStereo.triangulate_pairs`); ``template`` matches
         a template round the left-view tip along the epipolar line
-        (:meth:`TipStereo.measure`).
+        (:meth:`TipStereo.measure`); ``fused`` does both and gives the PSOMs
+        the two measurements of each tip in one query
+        (:meth:`HandPosture.solve_fused`).
     """
 
     def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None,
@@ -285,8 +287,8 @@ class Pipeline:
         if stereo_mode not in STEREO_MODES:
             raise ValueError(f"stereo_mode must be one of {', '.join(STEREO_MODES)}, got {stereo_mode!r}")
         self.stereo_mode = stereo_mode
-        self.two_view = stereo_mode == "tips" and not self.mono
-        self.mode = "mono" if self.mono else ("tip" if self.two_view else "observed")
+        self.two_view = stereo_mode in ("tips", "fused") and not self.mono
+        self.mode = "mono" if self.mono else {"tips": "tip", "fused": "fused", "template": "observed"}[stereo_mode]
         self.tracker = PostureTracker(posture, mode=self.mode)
         opts = {"depth_range": depth_range_for(palm_pose)}
         opts.update(calib.get("stereo_options", {}))
@@ -439,10 +441,16 @@ class Pipeline:
             r_conf = np.asarray(right_detections.confidence, dtype=float).reshape(B, 5)
             r_ok = np.asarray(right_detections.hand, dtype=bool).reshape(B)[:, None] & (r_conf >= MIN_DETECTION_CONFIDENCE)
             m = self.stereo.triangulate_pairs(xy, rxy, valid=det_ok & r_ok)
-            t2 = time.perf_counter()
             found = det_ok & m.ok
             meas = to_hand(m.points_cam, self.palm_pose)
             st_conf = np.where(m.ok, r_conf, 0.0)
+            if self.mode == "fused":  # template stereo too, its match held near the two-view disparity
+                lim = np.full((B, 5, 2), np.nan)
+                lim[found] = m.disparity[found][:, None] + [-RIGHT_CHECK_PX, RIGHT_CHECK_PX]
+                tm = self.stereo.measure(lefts, np.asarray(rights), xy, valid=found, inward_px=self.palm_centre_px,
+                                         disparity_range=lim)
+                meas = np.concatenate([meas, to_hand(tm.points_cam, self.palm_pose)], axis=2)
+            t2 = time.perf_counter()
         else:
             if rights is None:
                 raise ValueError("stereo mode needs the right images")
@@ -458,7 +466,8 @@ class Pipeline:
         if self.refine and not self.mono:
             # a first estimate, then analysis by synthesis: corrected 3-D fingertips in tip mode
             s0, prev = (self.tracker.last_s, self.tracker.last_angles) if warm else (None, None)
-            solve_first = self.posture.solve if self.two_view else self.posture.solve_observed
+            solve_first = {"tip": self.posture.solve, "fused": self.posture.solve_fused,
+                           "observed": self.posture.solve_observed}[self.mode]
             first = solve_first(meas, s0=s0, found=found, prev_angles=prev)
             tr = time.perf_counter()
             meas, found, points = self._refine(lefts, np.asarray(rights), first, found & first.found)
@@ -468,7 +477,7 @@ class Pipeline:
             res = self.tracker.update(meas, found, mode=mode)
         else:
             solve = {"mono": self.posture.solve_mono, "observed": self.posture.solve_observed,
-                     "tip": self.posture.solve}[mode]
+                     "fused": self.posture.solve_fused, "tip": self.posture.solve}[mode]
             res = solve(meas, found=found)
         t3 = time.perf_counter()
         found = res.found  # less the measurements the PSOMs rejected as false matches

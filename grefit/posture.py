@@ -50,7 +50,7 @@ import numpy as np
 import psom
 
 __all__ = ["HandPosture", "PostureResult", "PostureTracker", "mono_couple", "finger_joint_index",
-           "DEFAULT_NODES", "MONO_COUPLING", "SEARCH", "SEARCH_MONO", "REJECT_RESIDUAL"]
+           "DEFAULT_NODES", "MONO_COUPLING", "SEARCH", "SEARCH_MONO", "REJECT_RESIDUAL", "FUSED_OBSERVED_WEIGHT"]
 
 #: nodes per free joint: abduction x first flexion x second flexion (the paper's 4x4x5)
 DEFAULT_NODES = (4, 4, 5)
@@ -92,6 +92,12 @@ SEARCH_MONO = {"max_iter": 20, "tol": 1e-5, "max_restarts": 6, "restart_cost": 1
 #: input, pixels for mono.  Measured on renders: stereo tips with residuals
 #: over 2 mm were wrong by 7-16 mm on average, those below by 1.7 mm.
 REJECT_RESIDUAL = {"tip": 2.0, "observed": 2.0, "mono": 4.0}
+
+#: :meth:`HandPosture.solve_fused`: the stereo-observed point's weight beside
+#: the fingertip's.  Measured on 200 rendered postures (CNN tips in both views
+#: and template stereo, where both measured): 0.25 gave 0.86 mm, 0.5 0.87 mm,
+#: 1 0.92 mm, the fingertip alone 0.90 mm.
+FUSED_OBSERVED_WEIGHT = 0.25
 
 #: residual (mm) at which the posture confidence of a digit falls to exp(-1/2)
 RESIDUAL_SIGMA_MM = 3.0
@@ -366,7 +372,43 @@ class HandPosture:
         x, single = _batch(pixels_left, (5, 2), "pixels_left")
         return self._solve(x, self._p_mono, _PIX, s0, found, prev_angles, single, mode="mono")
 
+    def solve_fused(self, points_hand, s0=None, found=None, prev_angles=None, observed_weight=FUSED_OBSERVED_WEIGHT):
+        """Fingertips measured twice -> joint angles: one best match for both measurements.
+
+        Each digit's query weighs the fingertip (components 0-2) and, where
+        there is one, the stereo-observed point (7-9) of the same tip, so two
+        measurements with partly independent errors (the tip located in both
+        views; template stereo round the left-view tip) meet in one recall:
+        one network, several inputs.  Needs the rig and palm pose given at
+        construction.  The residual is the distance, mm, of the measured
+        fingertip from the model's.
+
+        Parameters
+        ----------
+        points_hand : (5, 6) or (B, 5, 6) float, metres, hand frame
+            Per tip the fingertip (first three; NaN: not found) and the
+            stereo-observed point (last three; NaN: none, the fingertip alone
+            counts).
+        observed_weight : float
+            Weight of the observed point relative to the fingertip's.
+        s0, found, prev_angles
+            As for :meth:`solve`.
+        """
+        if not self.placed:
+            raise ValueError("solve_fused needs a HandPosture built with rig and palm_pose")
+        if not (np.isfinite(observed_weight) and observed_weight >= 0):
+            raise ValueError(f"observed_weight must be a finite number >= 0, got {observed_weight!r}")
+        x, single = _batch(points_hand, (5, 6), "points_hand")
+        x = 1000.0 * x
+        have_obs = np.all(np.isfinite(x[..., 3:]), axis=2)
+        x[..., 3:] = np.where(have_obs[..., None], x[..., 3:], 0.0)
+        p = np.broadcast_to(self._p_tip, x.shape[:2] + (self.d,)).copy()
+        p[..., _OBS] = np.where(have_obs, observed_weight * _P_TIP, 0.0)[..., None]
+        return self._solve(x, p, np.r_[_TIP.start:_TIP.stop, _OBS.start:_OBS.stop], s0, found, prev_angles, single,
+                           mode="tip")
+
     def _solve(self, meas, p, cols, s0, found, prev_angles, single, mode):
+        """The batched recall.  ``p``: component weights (d,), or per query (B, 5, d)."""
         B = meas.shape[0]
         ok = np.all(np.isfinite(meas), axis=2)
         if found is not None:
@@ -394,7 +436,7 @@ class HandPosture:
             P = np.zeros((M, 5 * d))
             block = fing[:, None] * d + np.arange(d)[None, :]
             q[np.arange(M)[:, None], block[:, cols]] = meas[rows, fing]
-            P[np.arange(M)[:, None], block] = p[None, :]
+            P[np.arange(M)[:, None], block] = p[None, :] if p.ndim == 1 else p[rows, fing]
             start = None
             if s0 is not None:
                 u0 = (s0[rows, fing] - self._lo[fing]) / self._span[fing]
@@ -421,8 +463,8 @@ class HandPosture:
             elif mode == "observed":
                 obs = self.observed_point(f, free_all[rows, f], tips[rows, f])
                 residual[rows, f] = np.linalg.norm(1000.0 * obs - meas[rows, f], axis=1)
-            else:
-                residual[rows, f] = np.linalg.norm(1000.0 * tips[rows, f] - meas[rows, f], axis=1)
+            else:  # the fingertip (the first three columns; fused queries hold an observed point after them)
+                residual[rows, f] = np.linalg.norm(1000.0 * tips[rows, f] - meas[rows, f, :3], axis=1)
         sigma = RESIDUAL_SIGMA_PX if mode == "mono" else RESIDUAL_SIGMA_MM
         limit = self.reject_residual.get(mode)
         rejected = ok & (residual > limit) if limit is not None else np.zeros_like(ok)
@@ -461,16 +503,17 @@ class PostureTracker:
     Parameters
     ----------
     posture : HandPosture
-    mode : {"tip", "observed", "mono"}
+    mode : {"tip", "observed", "fused", "mono"}
         What the measurements are: 3-D fingertips (:meth:`HandPosture.solve`),
-        stereo-observed points (:meth:`HandPosture.solve_observed`) or
-        left-image pixels (:meth:`HandPosture.solve_mono`).
+        stereo-observed points (:meth:`HandPosture.solve_observed`), both
+        (:meth:`HandPosture.solve_fused`) or left-image pixels
+        (:meth:`HandPosture.solve_mono`).
     """
 
     def __init__(self, posture, mode="tip"):
         self.posture = posture
-        if mode not in ("tip", "observed", "mono"):
-            raise ValueError(f"mode must be 'tip', 'observed' or 'mono', got {mode!r}")
+        if mode not in ("tip", "observed", "fused", "mono"):
+            raise ValueError(f"mode must be 'tip', 'observed', 'fused' or 'mono', got {mode!r}")
         self.mode = mode
         self.last_angles = posture.rest_angles()
         self.last_s = None
@@ -490,7 +533,7 @@ class PostureTracker:
 
         Parameters
         ----------
-        measurements : (B, 5, 3) metres hand frame, or (B, 5, 2) pixels in mono mode
+        measurements : (B, 5, 3) metres hand frame ((B, 5, 6) fused), or (B, 5, 2) pixels in mono mode
         found : (B, 5) bool
         mode : str, optional
             What the measurements are, for this batch (default: the tracker's mode).
@@ -501,7 +544,7 @@ class PostureTracker:
         """
         found = np.asarray(found, dtype=bool)
         solve = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
-                 "mono": self.posture.solve_mono}[mode or self.mode]
+                 "fused": self.posture.solve_fused, "mono": self.posture.solve_mono}[mode or self.mode]
         res = solve(measurements, s0=self.last_s, found=found, prev_angles=self.last_angles)
         # a digit not found (or rejected) in a frame holds the angles of its latest earlier frame
         found = res.found

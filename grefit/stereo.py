@@ -60,10 +60,12 @@ EPIPOLAR_PX = 2.0
 #: locates each tip in both views and the pair is triangulated (the detector
 #: is trained to find the pole of the fingertip's cap, the same 3-D point in
 #: either view, so the occlusion edge does not bias the depth); ``template``:
-#: a template round the left-view tip is matched along the epipolar line.
-#: Measured on 200 rendered postures with CNN tips: ``tips`` 867 tips at
-#: 0.97 mm end to end (max 8.8 mm), ``template`` 692 at 1.58 mm (max 12.6).
-STEREO_MODES = ("tips", "template")
+#: a template round the left-view tip is matched along the epipolar line;
+#: ``fused``: both, the PSOMs weighing the two measurements of each tip in one
+#: query.  Measured on 200 rendered postures with CNN tips: ``tips`` 867 tips
+#: at 0.97 mm end to end (max 8.8 mm), ``fused`` 865 at 0.93 mm (max 8.8),
+#: ``template`` 692 at 1.58 mm (max 12.6).
+STEREO_MODES = ("tips", "fused", "template")
 DEFAULT_STEREO_MODE = "tips"
 
 

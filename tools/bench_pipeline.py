@@ -13,7 +13,7 @@ It prints a table (or ``--json``) with frames per second, milliseconds per
 frame, and the ratio of the process time to decoding alone.
 
     .venv/bin/python tools/bench_pipeline.py [--frames 300] [--detector cnn|llm|labels] [--batch 32]
-                                             [--refine N] [--stereo tips|template] [--no-right-check] [--json]
+                                             [--refine N] [--stereo tips|fused|template] [--no-right-check] [--json]
 
 ``--detector labels`` feeds the clip's true tip pixels (no detector cost).
 The detect stage holds the detection in both views: with ``--stereo tips``
@@ -126,7 +126,7 @@ def main(argv=None):
     ap.add_argument("--render-frames", type=int, default=30)
     ap.add_argument("--refine", type=int, default=0, help="analysis-by-synthesis rounds (default 0)")
     ap.add_argument("--no-right-check", action="store_true", help="--stereo template without the right-view check")
-    ap.add_argument("--stereo", choices=("tips", "template"), default="tips", help="disparity source (default tips)")
+    ap.add_argument("--stereo", choices=("tips", "fused", "template"), default="tips", help="disparity source (default tips)")
     ap.add_argument("--clip", default=str(ROOT / "out" / "bench_clip"))
     ap.add_argument("--fresh", action="store_true", help="synthesise the clip anew")
     ap.add_argument("--json", action="store_true")

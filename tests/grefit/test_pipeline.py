@@ -36,12 +36,12 @@ def oracle_right(labels):
     return Detections(px, vis.astype(float), np.ones(len(labels), bool))
 
 
-@pytest.mark.parametrize("mode, median_mm", [("template", 3.0), ("tips", 0.5)])
+@pytest.mark.parametrize("mode, median_mm", [("template", 3.0), ("tips", 0.5), ("fused", 1.0)])
 def test_pipeline_from_rendered_pixels(rendered, mode, median_mm):
     rig, palm, angles, lefts, rights, labels = rendered
     pipe = Pipeline(rig, palm, stereo_mode=mode)
     res = pipe.process(np.arange(16), lefts, rights, detections=oracle(labels), warm=False,
-                       right_detections=oracle_right(labels) if mode == "tips" else None)
+                       right_detections=None if mode == "template" else oracle_right(labels))
     vis = np.stack([l["visible"] & l["visible_right"] for l in labels])
     gt = np.stack([l["fingertips_cam"] for l in labels])
     err = 1000.0 * np.linalg.norm(res.tips_cam - gt, axis=2)

@@ -97,6 +97,36 @@ def test_observed_point_embedding(hand, placed):
     assert np.allclose(obs0, tips)
 
 
+def test_fused_query_weighs_both_measurements(hand, placed):
+    """solve_fused: the fingertip and the stereo-observed point of one tip in one best match."""
+    angles = random_test_postures(100, 4, hand)
+    tips = hand.fingertips(angles)
+    obs = np.stack([placed.observed_point(f, angles[:, 4 * f:4 * f + 3], tips[:, f]) for f in range(5)], axis=1)
+    both = placed.solve_fused(np.concatenate([tips, obs], axis=2))
+    err = 1000.0 * np.linalg.norm(both.tips_hand - tips, axis=2)
+    assert both.found.all() and err.mean() < 0.3
+    # without an observed point (NaN), or at weight 0, it is the fingertip query itself
+    alone = placed.solve(tips)
+    for q, w in ((np.concatenate([tips, np.full_like(obs, np.nan)], axis=2), 0.25),
+                 (np.concatenate([tips, obs], axis=2), 0.0)):
+        np.testing.assert_allclose(placed.solve_fused(q, observed_weight=w).angles_deg, alone.angles_deg, atol=1e-9)
+    # a fingertip 3 mm too far from the camera, its observed point right: the answer lands in between,
+    # nearer the fingertip at weight 1/4 than at 1 (both stay within the digit's reach)
+    pose = default_palm_pose()
+    ray = pose.apply(tips) / np.linalg.norm(pose.apply(tips), axis=2, keepdims=True)
+    far = tips + 0.003 * (ray @ pose.R)
+    q = np.concatenate([far, obs], axis=2)
+    d = {w: 1000.0 * np.linalg.norm(placed.solve_fused(q, observed_weight=w).tips_hand - tips, axis=2)
+         for w in (0.25, 1.0)}
+    assert np.median(d[1.0]) < np.median(d[0.25]) < 2.9
+    with pytest.raises(ValueError, match="points_hand"):
+        placed.solve_fused(tips)
+    with pytest.raises(ValueError, match="observed_weight"):
+        placed.solve_fused(q, observed_weight=-1.0)
+    with pytest.raises(ValueError, match="rig and palm_pose"):
+        HandPosture(hand).solve_fused(q)
+
+
 def test_mono_pixels_under_the_tendon_coupling(hand, placed):
     rig, pose = default_rig(), default_palm_pose()
     angles = random_test_postures(200, 4, hand, mono=True)
