@@ -54,13 +54,13 @@ def main(argv=None):
     for goal in hand_angles:
         clip = hand.couple((1 - t) * GESTURES["relaxed"][None, :] + t * goal[None, :])
         lefts, rights, labels = render_pairs(clip, rig, palm)
-        dets = None
-        if det is None:
-            px = np.stack([l["pixels_left"] for l in labels]).astype(float)
-            vis = np.stack([l["visible"] for l in labels])
-            dets = Detections(px, vis.astype(float), np.ones(len(labels), bool))
+        dets = right = None
+        if det is None:  # the true tip pixels in both views
+            dets, right = (Detections(np.stack([l[f"pixels_{v}"] for l in labels]).astype(float),
+                                      np.stack([l[key] for l in labels]).astype(float), np.ones(len(labels), bool))
+                           for v, key in (("left", "visible"), ("right", "visible_right")))
         pipe.reset()
-        r = pipe.process(np.arange(len(labels)), lefts, rights, detections=dets)
+        r = pipe.process(np.arange(len(labels)), lefts, rights, detections=dets, right_detections=right)
         last.append((lefts[-1], labels[-1], r.detections_px[-1], r.found[-1], r.angles_deg[-1], r.tips_cam[-1]))
     lefts, labels, det_px, found, angles, tips = (list(x) for x in zip(*last))
     ren = Renderer(*rig.image_size)
