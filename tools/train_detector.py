@@ -103,6 +103,9 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="output folder (default: the repository's data/)")
     ap.add_argument("--cache", default=None, help="render cache folder (default /tmp/grefit_detect_cache)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--right-fraction", type=float, default=0.5,
+                    help="fraction of the scenes rendered through the rig's right camera (default 0.5; "
+                         "the cycles before the fifth used 0)")
     args = ap.parse_args(argv)
 
     import torch
@@ -123,10 +126,13 @@ def main(argv=None):
     if os.path.exists(report_path):
         with open(report_path) as f:
             report = json.load(f)
-    report.update({"n": args.n, "seed": args.seed, "threads": args.threads})
+    report.update({"n": args.n, "seed": args.seed, "threads": args.threads, "right_fraction": args.right_fraction})
+    if not 0.0 <= args.right_fraction <= 1.0:
+        ap.error(f"--right-fraction must lie in [0, 1], got {args.right_fraction}")
+    from grefit.detect.data import SceneSampler
 
     t0 = time.time()
-    folder = render_dataset(args.n, args.seed, root=args.cache, log=log)
+    folder = render_dataset(args.n, args.seed, root=args.cache, log=log, sampler=SceneSampler(p_right=args.right_fraction))
     ds = load_dataset(folder)
     report["render_s"] = round(float(ds["meta"]["seconds"]), 1)  # what rendering took, cached or not
     log(f"dataset ready in {folder} ({time.time() - t0:.1f} s; rendered in {report['render_s']} s)")

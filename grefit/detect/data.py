@@ -73,9 +73,15 @@ class SceneSampler:
         Palm rotation about a random axis, uniform in ``±rot_deg``.
     p_no_hand : float
         Fraction of scenes without a hand.
+    p_right : float
+        Fraction of scenes seen through the rig's right camera instead of the
+        left.  The pipeline's default stereo mode detects the tips in both
+        views, and the right view shows the hand a baseline further off the
+        optical axis than any left-view palm placement: seen only from the
+        left, the detector errs about twice as much there.
     """
 
-    def __init__(self, trans_m=0.03, rot_deg=25.0, p_no_hand=0.06):
+    def __init__(self, trans_m=0.03, rot_deg=25.0, p_no_hand=0.06, p_right=0.0):
         from grefit.rig import default_palm_pose
 
         self.base = default_palm_pose()
@@ -83,6 +89,9 @@ class SceneSampler:
         self.trans_m = float(trans_m)
         self.rot_deg = float(rot_deg)
         self.p_no_hand = float(p_no_hand)
+        if not 0.0 <= float(p_right) <= 1.0:
+            raise ValueError(f"p_right must lie in [0, 1], got {p_right}")
+        self.p_right = float(p_right)
 
     def posture(self, rng):
         """Random coupled postures, free ones, or a named gesture with noise."""
@@ -116,6 +125,10 @@ class SceneSampler:
     def scene(self, rng):
         no_hand = rng.random() < self.p_no_hand
         return self.posture(rng), self.palm_pose(rng, no_hand), self.style(rng), no_hand
+
+    def view(self, rng):
+        """The camera of the next scene: ``"left"`` or ``"right"`` (no draw when ``p_right`` is 0)."""
+        return "right" if self.p_right > 0 and rng.random() < self.p_right else "left"
 
 
 class BackgroundPool:
@@ -169,23 +182,25 @@ def composite(out, background, rng):
     return np.ascontiguousarray(img)
 
 
-def tip_labels(angles, pose, rig, out):
-    """Tip pixels in the left view and their visibility, as :func:`grefit.synth.render_stereo` labels them."""
+def tip_labels(angles, pose, rig, out, view="left"):
+    """Tip pixels in ``view`` and their visibility, as :func:`grefit.synth.render_stereo` labels them."""
     from grefit.synth import fingertip_visibility
 
-    tips_cam = pose.apply(self_hand().fingertips(angles))
-    px = np.asarray(rig.project(tips_cam, "left"), np.float64)
-    return px, fingertip_visibility(tips_cam, px, out.ids, out.depth)
+    tips_left = pose.apply(self_hand().fingertips(angles))
+    tips_view = rig.to_view(tips_left, view)
+    px = np.asarray(rig.project(tips_left, view), np.float64)
+    return px, fingertip_visibility(tips_view, px, out.ids, out.depth)
 
 
 def render_scene(sampler, rng, rig, renderer, backgrounds):
-    """Render one randomised scene; returns (left_rgb (H, W, 3) uint8, tip pixels (5, 2), visible (5,), hand)."""
+    """Render one randomised scene; returns (rgb (H, W, 3) uint8, tip pixels (5, 2), visible (5,), hand)."""
     angles, pose, style, no_hand = sampler.scene(rng)
-    out = renderer.render(angles, rig, view="left", palm_pose=pose, style=style)
+    view = sampler.view(rng)
+    out = renderer.render(angles, rig, view=view, palm_pose=pose, style=style)
     img = composite(out, backgrounds.draw(rng, rig.image_size), rng)
     if no_hand:
         return img, np.zeros((5, 2)), np.zeros(5, bool), False
-    px, vis = tip_labels(angles, pose, rig, out)
+    px, vis = tip_labels(angles, pose, rig, out, view)
     return img, px, vis, True
 
 
@@ -197,10 +212,12 @@ def _crop(img, center, size):
     return img[y0:y0 + size, x0:x0 + size], (x0, y0)
 
 
-def _cache_dir(n, seed, root, n_backgrounds):
+def _cache_dir(n, seed, root, n_backgrounds, p_right=0.0):
     spec = {"n": n, "seed": seed, "v": CACHE_VERSION, "big": BIG, "half_big": HALF_BIG}
     if n_backgrounds != N_BACKGROUNDS:
         spec["bg"] = n_backgrounds
+    if p_right:  # keeps the keys of the left-only sets of earlier cycles
+        spec["right"] = p_right
     key = json.dumps(spec, sort_keys=True)
     return os.path.join(root, "d" + hashlib.sha1(key.encode()).hexdigest()[:12])
 
@@ -211,14 +228,14 @@ def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_B
     from grefit.rig import default_rig
 
     root = CACHE_ROOT if root is None else root
-    folder = _cache_dir(n, seed, root, n_backgrounds)
+    sampler = SceneSampler() if sampler is None else sampler
+    folder = _cache_dir(n, seed, root, n_backgrounds, sampler.p_right)
     if os.path.exists(os.path.join(folder, "done.json")):
         return folder
     os.makedirs(folder, exist_ok=True)
     rig = default_rig()
     w, h = rig.image_size
     renderer = Renderer(width=w, height=h)
-    sampler = SceneSampler() if sampler is None else sampler
     rng = np.random.default_rng(seed)
     backgrounds = BackgroundPool(renderer, rig, n_backgrounds, rng)
     sw, sh = w // DOWN, h // DOWN

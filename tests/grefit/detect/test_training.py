@@ -75,3 +75,28 @@ def test_llm_hierarchy_trains_saves_and_loads(tiny, tmp_path):
     img = np.asarray(tiny["crops"][0, 0])  # any image will do for the shape contract
     a, b = det.detect(img), back.detect(img)
     assert np.allclose(a.xy, b.xy, atol=1e-3) and a.xy.shape == (1, 5, 2)
+
+
+def test_right_view_scenes_carry_the_right_cameras_labels():
+    from grefit.detect.data import BackgroundPool, SceneSampler, render_scene
+    from grefit.render import Renderer
+    from grefit.rig import default_rig
+
+    rig = default_rig()
+    renderer = Renderer(*rig.image_size)
+    rng = np.random.default_rng(1)
+    backgrounds = BackgroundPool(renderer, rig, 2, rng)
+    sampler = SceneSampler(p_right=1.0, p_no_hand=0.0)
+    # the same draws as render_scene makes, to know the posture and palm pose behind the labels
+    state = np.random.default_rng(7)
+    angles, pose, _, _ = sampler.scene(np.random.default_rng(7))
+    img, px, vis, has_hand = render_scene(sampler, state, rig, renderer, backgrounds)
+    assert has_hand and vis.any()
+    tips_left = pose.apply(sampler.hand.fingertips(angles))
+    np.testing.assert_allclose(px, rig.project(tips_left, "right"), atol=1e-9)
+    assert np.all(rig.project(tips_left, "left")[:, 0] - px[:, 0] > 0)  # a positive disparity: not the left view
+    out = renderer.render(angles, rig, view="right", palm_pose=pose)
+    for u, v in np.rint(px[vis]).astype(int):  # visible tips lie on the hand in the right image
+        assert out.ids[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].max() > 0
+    with pytest.raises(ValueError, match="p_right"):
+        SceneSampler(p_right=1.5)
