@@ -465,10 +465,11 @@ class Pipeline:
         t_ref = 0.0
         if self.refine and not self.mono:
             # a first estimate, then analysis by synthesis: corrected 3-D fingertips in tip mode
-            s0, prev = (self.tracker.last_s, self.tracker.last_angles) if warm else (None, None)
+            # (from the nodes alone: a warm start shared by the whole batch would tie the answers to the batching)
+            prev = self.tracker.last_angles if warm else None
             solve_first = {"tip": self.posture.solve, "fused": self.posture.solve_fused,
                            "observed": self.posture.solve_observed}[self.mode]
-            first = solve_first(meas, s0=s0, found=found, prev_angles=prev)
+            first = solve_first(meas, found=found, prev_angles=prev)
             tr = time.perf_counter()
             meas, found, points = self._refine(lefts, np.asarray(rights), first, found & first.found)
             t_ref = time.perf_counter() - tr

@@ -325,7 +325,7 @@ class HandPosture:
 
     # -- recall -------------------------------------------------------------
 
-    def solve(self, tips_hand, s0=None, found=None, prev_angles=None):
+    def solve(self, tips_hand, s0=None, found=None, prev_angles=None, max_restarts=None):
         """3-D fingertips (hand frame) -> joint angles.
 
         Parameters
@@ -338,6 +338,8 @@ class HandPosture:
             Which tips were measured; the others keep ``prev_angles``.
         prev_angles : (20,) or (B, 20), optional
             Angles for the digits not found (default: the flat hand, 0 clipped to the limits).
+        max_restarts : int, optional
+            Overrides the search's ``max_restarts`` (:attr:`search`) for this call.
 
         Returns
         -------
@@ -345,9 +347,9 @@ class HandPosture:
         """
         x, single = _batch(tips_hand, (5, 3), "tips_hand")
         x_mm = 1000.0 * x
-        return self._solve(x_mm, self._p_tip, _TIP, s0, found, prev_angles, single, mode="tip")
+        return self._solve(x_mm, self._p_tip, _TIP, s0, found, prev_angles, single, mode="tip", max_restarts=max_restarts)
 
-    def solve_observed(self, points_hand, s0=None, found=None, prev_angles=None):
+    def solve_observed(self, points_hand, s0=None, found=None, prev_angles=None, max_restarts=None):
         """Stereo-measured fingertips (hand frame, metres) -> joint angles.
 
         As :meth:`solve`, but the input is matched against the embedded
@@ -358,9 +360,10 @@ class HandPosture:
         if not self.placed:
             raise ValueError("solve_observed needs HandPosture(..., rig=..., palm_pose=...)")
         x, single = _batch(points_hand, (5, 3), "points_hand")
-        return self._solve(1000.0 * x, self._p_obs, _OBS, s0, found, prev_angles, single, mode="observed")
+        return self._solve(1000.0 * x, self._p_obs, _OBS, s0, found, prev_angles, single, mode="observed",
+                           max_restarts=max_restarts)
 
-    def solve_mono(self, pixels_left, s0=None, found=None, prev_angles=None):
+    def solve_mono(self, pixels_left, s0=None, found=None, prev_angles=None, max_restarts=None):
         """Left-image fingertip pixels -> joint angles, under the tendon coupling.
 
         Needs the rig and palm pose given at construction.  Parameters as for
@@ -370,9 +373,10 @@ class HandPosture:
         if not self.placed:
             raise ValueError("mono mode needs HandPosture(..., rig=..., palm_pose=...)")
         x, single = _batch(pixels_left, (5, 2), "pixels_left")
-        return self._solve(x, self._p_mono, _PIX, s0, found, prev_angles, single, mode="mono")
+        return self._solve(x, self._p_mono, _PIX, s0, found, prev_angles, single, mode="mono", max_restarts=max_restarts)
 
-    def solve_fused(self, points_hand, s0=None, found=None, prev_angles=None, observed_weight=FUSED_OBSERVED_WEIGHT):
+    def solve_fused(self, points_hand, s0=None, found=None, prev_angles=None, observed_weight=FUSED_OBSERVED_WEIGHT,
+                    max_restarts=None):
         """Fingertips measured twice -> joint angles: one best match for both measurements.
 
         Each digit's query weighs the fingertip (components 0-2) and, where
@@ -405,10 +409,15 @@ class HandPosture:
         p = np.broadcast_to(self._p_tip, x.shape[:2] + (self.d,)).copy()
         p[..., _OBS] = np.where(have_obs, observed_weight * _P_TIP, 0.0)[..., None]
         return self._solve(x, p, np.r_[_TIP.start:_TIP.stop, _OBS.start:_OBS.stop], s0, found, prev_angles, single,
-                           mode="tip")
+                           mode="tip", max_restarts=max_restarts)
 
-    def _solve(self, meas, p, cols, s0, found, prev_angles, single, mode):
+    def _solve(self, meas, p, cols, s0, found, prev_angles, single, mode, max_restarts=None):
         """The batched recall.  ``p``: component weights (d,), or per query (B, 5, d)."""
+        search = dict(self.search_mono if mode == "mono" else self.search)
+        if max_restarts is not None:
+            if isinstance(max_restarts, bool) or not isinstance(max_restarts, (int, np.integer)) or max_restarts < 0:
+                raise ValueError(f"max_restarts must be a non-negative integer, got {max_restarts!r}")
+            search["max_restarts"] = int(max_restarts)
         B = meas.shape[0]
         ok = np.all(np.isfinite(meas), axis=2)
         if found is not None:
@@ -441,7 +450,7 @@ class HandPosture:
             if s0 is not None:
                 u0 = (s0[rows, fing] - self._lo[fing]) / self._span[fing]
                 start = np.where(np.isfinite(u0), u0, 0.5)
-            res = self.net.complete(q, P, s0=start, **(self.search_mono if mode == "mono" else self.search))
+            res = self.net.complete(q, P, s0=start, **search)
             u = np.clip(res.s, 0.0, 1.0)
             clipped = np.any(u != res.s, axis=1)
             free = self._lo[fing] + u * self._span[fing]
@@ -495,9 +504,14 @@ class HandPosture:
 class PostureTracker:
     """Frame-to-frame state over :class:`HandPosture`: warm starts and held digits.
 
-    Each call takes a batch of consecutive frames.  The best matches of the
-    previous frame (for a batch, the last frame before it) are the warm start;
-    a digit whose tip was not found in a frame keeps the angles it had in the
+    Each call takes a batch of consecutive frames.  Every digit of every
+    frame is searched from two starts, and the smaller residual wins: the
+    network's own best-match nodes (a cold start, as :meth:`HandPosture.solve`
+    does) and the best match that cold start reached in the frame before (the
+    warm start, which keeps a digit on the branch it was on when a measurement
+    could be matched two ways).  Both are fixed by the frame and the one
+    before it, so the answers do not depend on how the frames are batched.
+    A digit whose tip was not found in a frame keeps the angles it had in the
     frame before (``found`` False flags it).
 
     Parameters
@@ -516,6 +530,7 @@ class PostureTracker:
             raise ValueError(f"mode must be 'tip', 'observed', 'fused' or 'mono', got {mode!r}")
         self.mode = mode
         self.last_angles = posture.rest_angles()
+        #: the previous frame's cold-start best matches (5, 3), NaN for digits not found; None before any frame
         self.last_s = None
 
     def state(self):
@@ -545,10 +560,21 @@ class PostureTracker:
         found = np.asarray(found, dtype=bool)
         solve = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
                  "fused": self.posture.solve_fused, "mono": self.posture.solve_mono}[mode or self.mode]
-        res = solve(measurements, s0=self.last_s, found=found, prev_angles=self.last_angles)
+        cold = solve(measurements, found=found, prev_angles=self.last_angles)
+        B = cold.found.shape[0]
+        own = np.where(cold.found[..., None], cold.s, np.nan)  # each frame's cold best match
+        before = np.full((1, 5, 3), np.nan) if self.last_s is None else np.asarray(self.last_s, float)[None]
+        s0 = np.concatenate([before, own[:-1]])
+        res = cold
+        warmable = found & np.all(np.isfinite(s0), axis=2)
+        if np.any(warmable):
+            warm = solve(measurements, s0=np.where(warmable[..., None], s0, 0.0), found=warmable,
+                         prev_angles=self.last_angles, max_restarts=0)
+            better = warmable & (np.nan_to_num(warm.residual, nan=np.inf) < np.nan_to_num(cold.residual, nan=np.inf))
+            if np.any(better):
+                res = _pick(cold, warm, better)
         # a digit not found (or rejected) in a frame holds the angles of its latest earlier frame
         found = res.found
-        B = found.shape[0]
         for f in range(5):
             hit = found[:, f]
             if hit.all():
@@ -562,8 +588,23 @@ class PostureTracker:
         if not found.all():
             res.tips_hand[:] = self.posture.fingertips(res.angles_deg)
         self.last_angles = res.angles_deg[-1].copy()
-        self.last_s = res.s[-1].copy()
+        self.last_s = own[-1].copy()
         return res
+
+
+def _pick(a, b, take_b):
+    """Per (frame, digit) the fields of PostureResult ``b`` where ``take_b`` (B, 5), else ``a``'s (copies)."""
+    out = {}
+    for name in PostureResult.__dataclass_fields__:
+        va, vb = getattr(a, name), getattr(b, name)
+        if name == "angles_deg":
+            mask = np.repeat(take_b, 4, axis=1)  # finger-major: four angles per digit
+        elif va.ndim == 3:
+            mask = take_b[..., None]
+        else:
+            mask = take_b
+        out[name] = np.where(mask, vb, va)
+    return PostureResult(**out)
 
 
 def _batch(a, shape, name):

@@ -176,6 +176,28 @@ def test_tracker_warm_start_and_held_digits(hand, placed):
     assert np.allclose(tr2.last_angles, tr.last_angles) and np.allclose(tr2.last_s, tr.last_s)
 
 
+def test_tracker_answers_do_not_depend_on_the_batching(hand):
+    from grefit.synth import smooth_trajectory
+
+    posture = HandPosture(hand)
+    angles = smooth_trajectory(24, fps=30.0, rng=np.random.default_rng(4), hand=hand)
+    tips = hand.fingertips(angles) + np.random.default_rng(5).normal(0.0, 0.002, (24, 5, 3))  # 2 mm noise
+    found = np.ones((24, 5), bool)
+    found[9:12, 0] = False
+    runs = []
+    for size in (1, 5, 24):
+        tr = PostureTracker(posture)
+        parts = [tr.update(tips[i:i + size], found[i:i + size]) for i in range(0, 24, size)]
+        runs.append(np.concatenate([r.angles_deg for r in parts]))
+    np.testing.assert_allclose(runs[1], runs[0], atol=1e-9)
+    np.testing.assert_allclose(runs[2], runs[0], atol=1e-9)
+    # two starts per digit: never a worse residual than the cold start alone
+    cold = posture.solve(tips, found=found)
+    res = PostureTracker(posture).update(tips, found)
+    both = cold.found & res.found
+    assert np.all(res.residual[both] <= cold.residual[both] + 1e-12)
+
+
 def test_bad_arguments(hand):
     with pytest.raises(ValueError):
         HandPosture(hand, node_kind="random")
