@@ -232,9 +232,14 @@ class HandModel:
 
     # -- angle utilities ---------------------------------------------------
     def _as_batch(self, angles_deg, n=N_JOINTS):
-        a = np.asarray(angles_deg, dtype=float)
+        try:
+            a = np.asarray(angles_deg, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError("angles_deg must be an array of numbers") from None
         if a.shape[-1:] != (n,):
             raise ValueError(f"expected angles of shape ({n},) or (B, {n}), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("angles_deg holds NaN or inf")
         single = a.ndim == 1
         return np.atleast_2d(a).reshape(-1, n), single, a.shape[:-1]
 

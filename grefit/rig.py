@@ -107,6 +107,14 @@ class Rectification(NamedTuple):
         return cv2.remap(image, m1, m2, interpolation)
 
 
+
+def _points3(points):
+    """``points`` as an (N, 3) float array; ValueError naming ``points_left_cam`` for other shapes."""
+    P = np.asarray(points, dtype=np.float64)
+    if P.ndim == 0 or P.shape[-1] != 3:
+        raise ValueError(f"points_left_cam must have shape (N, 3), got {P.shape}")
+    return P.reshape(-1, 3)
+
 class StereoRig:
     """Two calibrated cameras.
 
@@ -133,6 +141,13 @@ class StereoRig:
         self.T = self._mat(T, (3,), "T")
         if not np.allclose(self.R @ self.R.T, np.eye(3), atol=1e-6) or np.linalg.det(self.R) < 0:
             raise ValueError("R is not a rotation matrix")
+        for name, K in (("K1", self.K1), ("K2", self.K2)):
+            if not (K[0, 0] > 0 and K[1, 1] > 0):
+                raise ValueError(f"{name} needs positive focal lengths fx, fy (pixels), got {K[0, 0]:g}, {K[1, 1]:g}")
+            if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
+                raise ValueError(f"{name} is not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
+        if not np.linalg.norm(self.T) > 1e-6:
+            raise ValueError(f"T is zero: the two cameras coincide, a stereo rig needs a baseline (got {self.T.tolist()})")
         w, h = (int(v) for v in image_size)
         if w <= 0 or h <= 0:
             raise ValueError(f"image_size must be positive, got {image_size!r}")
@@ -210,7 +225,7 @@ class StereoRig:
 
     def to_view(self, points_left_cam, view="left"):
         """Left-camera points (N, 3) -> the same points in ``view``'s camera frame (N, 3)."""
-        P = np.asarray(points_left_cam, dtype=np.float64).reshape(-1, 3)
+        P = _points3(points_left_cam)
         R, t = self.extrinsics(view)
         return P @ R.T + t
 
@@ -228,7 +243,7 @@ class StereoRig:
         ndarray, shape (N, 2)
             Pixel coordinates ``(u, v)``.
         """
-        P = np.asarray(points_left_cam, dtype=np.float64).reshape(-1, 3)
+        P = _points3(points_left_cam)
         if len(P) == 0:
             return np.zeros((0, 2))
         R, t = self.extrinsics(view)

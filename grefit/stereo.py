@@ -120,6 +120,8 @@ def depth_range_for(palm_pose, reach=0.22, near=0.08):
     placement's depth; never nearer than ``near``.
     """
     z = float(palm_pose.t[2])
+    if not z + reach > near:
+        raise ValueError(f"palm_pose puts the hand behind the left camera (palm depth t z = {z:g} m): no depth to search")
     return max(near, z - reach), z + reach
 
 

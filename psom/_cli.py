@@ -9,12 +9,31 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import sys
 
 
 class UsageError(Exception):
     """A user's mistake: printed as one line, exit status 2."""
+
+
+def check_seed(seed, option="--seed"):
+    """UsageError unless ``seed`` is a non-negative integer (numpy's generators take no others)."""
+    if seed < 0:
+        raise UsageError(f"{option} must be non-negative, got {seed}")
+    return seed
+
+
+def finite_json(obj):
+    """``obj`` with every non-finite float replaced by None, so that the JSON printed is standard JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    return obj
 
 
 def build_parser(prog, description, commands):

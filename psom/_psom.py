@@ -404,15 +404,19 @@ class PSOM:
 
     @staticmethod
     def _as_batch(v, n, name):
-        try:
-            a = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise TypeError(f"{name} must be an array of numbers") from None
+        a = _real_array(v, name)
         if a.ndim == 1 and a.shape[0] == n:
-            return a[None, :], True
-        if a.ndim == 2 and a.shape[1] == n:
-            return a, False
-        raise ValueError(f"{name} must have shape ({n},) or (B, {n}), got {a.shape}")
+            a, single = a[None, :], True
+        elif a.ndim == 2 and a.shape[1] == n:
+            single = False
+        else:
+            raise ValueError(f"{name} must have shape ({n},) or (B, {n}), got {a.shape}")
+        if a.shape[0] == 0:
+            raise ValueError(f"{name} is an empty batch (shape {a.shape}): give at least one row")
+        # parameter-space positions must be finite; queries x may hold NaN in their output components
+        if name != "x" and not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} holds NaN or inf")
+        return a, single
 
     def _check_query(self, x, p):
         x2, single = self._as_batch(x, self.d, "x")
@@ -564,11 +568,21 @@ class LocalPSOM(PSOM):
         return J[0] if single else J
 
 
-def _validate_weights(weights, axes):
+def _real_array(v, name):
+    """``v`` as a float array; TypeError (naming ``name``) for non-numbers and complex numbers."""
     try:
-        W = np.asarray(weights, dtype=float)
-    except (TypeError, ValueError):
-        raise TypeError("weights must be an array of numbers") from None
+        raw = np.asarray(v)
+        if np.iscomplexobj(raw):
+            raise TypeError(f"{name} must be real numbers, got complex values")
+        return np.asarray(raw, dtype=float)
+    except (TypeError, ValueError) as e:
+        if "complex" in str(e) and name in str(e):
+            raise
+        raise TypeError(f"{name} must be an array of numbers") from None
+
+
+def _validate_weights(weights, axes):
+    W = _real_array(weights, "weights")
     shape = tuple(len(a) for a in axes)
     if W.ndim != len(axes) + 1 or W.shape[:-1] != shape:
         raise ValueError(f"weights must have shape {shape + ('d',)} to match axes, got {W.shape}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -17,7 +19,12 @@ class SOM:
     node to the neighbourhood-weighted mean of the samples; the Gaussian
     neighbourhood shrinks from ``sigma`` to ``sigma_end`` over the epochs.  With
     ``init="pca"`` the result is deterministic; ``random_state`` seeds the
-    ``"random"`` initialisation.
+    ``"random"`` initialisation.  The PCA start spreads the grid axes along
+    the data's principal axes; where more than one way of pairing them is
+    possible (grid axes of different lengths, data of similar spread along
+    its leading axes) every distinct pairing is trained and the one with the
+    smallest quantisation error kept, since a map started across the data's
+    shape stays twisted.
 
     Parameters
     ----------
@@ -62,39 +69,54 @@ class SOM:
         if isinstance(self.n_epochs, bool) or not isinstance(self.n_epochs, (int, np.integer)) or self.n_epochs < 1:
             raise ValueError(f"n_epochs must be a positive integer, got {self.n_epochs!r}")
         grid = np.stack(np.unravel_index(np.arange(int(np.prod(shape))), shape), axis=-1).astype(float)
-        W = self._initial(X, shape, grid)
         d2_grid = ((grid[:, None, :] - grid[None, :, :]) ** 2).sum(-1)
         s0 = float(self.sigma) if self.sigma is not None else max(shape) / 2.0
         s1 = float(self.sigma_end)
         if not (s0 > 0 and s1 > 0):
             raise ValueError(f"sigma and sigma_end must be > 0, got {s0} and {s1}")
+        best = None
+        for W in self._initials(X, shape, grid):
+            W = self._train(X, W, d2_grid, s0, s1)
+            qe = float(np.mean(np.sqrt(((X - W[self._bmu(X, W)]) ** 2).sum(-1))))
+            if best is None or qe < best[1] - 1e-12:
+                best = (W, qe)
+        W, qe = best
+        self.weights_ = W.reshape(tuple(shape) + (X.shape[1],))
+        self.quantization_error_ = qe
+        return self
+
+    def _train(self, X, W, d2_grid, s0, s1):
         for e in range(self.n_epochs):
             sig = s0 * (s1 / s0) ** (e / max(self.n_epochs - 1, 1))
             bmu = self._bmu(X, W)
             h = np.exp(-d2_grid[:, bmu] / (2 * sig * sig))  # (nodes, samples)
             W = (h @ X) / np.maximum(h.sum(axis=1, keepdims=True), 1e-300)
-        self.weights_ = W.reshape(tuple(shape) + (X.shape[1],))
-        self.quantization_error_ = float(np.mean(np.sqrt(((X - W[self._bmu(X, W)]) ** 2).sum(-1))))
-        return self
+        return W
 
-    def _initial(self, X, shape, grid):
+    def _initials(self, X, shape, grid):
+        """The starting node vectors: one random draw, or every distinct PCA pairing of grid and data axes."""
         n_nodes = grid.shape[0]
         if self.init == "random":
             rng = np.random.default_rng(self.random_state)
-            return X[rng.choice(X.shape[0], n_nodes, replace=X.shape[0] < n_nodes)].astype(float)
+            return [X[rng.choice(X.shape[0], n_nodes, replace=X.shape[0] < n_nodes)].astype(float)]
         # PCA: spread the grid along the leading principal axes of the data
         mean = X.mean(axis=0)
         U, S, Vt = np.linalg.svd(X - mean, full_matrices=False)
         std = S / np.sqrt(max(X.shape[0] - 1, 1))
-        W = np.tile(mean, (n_nodes, 1))
-        # the longest grid axis along the first principal axis, and so on
-        for rank, i in enumerate(np.argsort([-n for n in shape], kind="stable")):
-            n = shape[i]
-            if rank >= Vt.shape[0] or n < 2:
+        axes = [i for i in np.argsort([-n for n in shape], kind="stable") if shape[i] >= 2][:Vt.shape[0]]
+        starts, seen = [], set()
+        # the longest grid axis along the first principal axis first, then the other pairings
+        for order in itertools.permutations(axes):
+            sizes = tuple(shape[i] for i in order)
+            if sizes in seen:  # swapping two grid axes of one length gives the same map
                 continue
-            coord = equidistant_nodes(n, -1.0, 1.0)[grid[:, i].astype(int)]
-            W += coord[:, None] * 1.7 * std[rank] * Vt[rank][None, :]
-        return W
+            seen.add(sizes)
+            W = np.tile(mean, (n_nodes, 1))
+            for rank, i in enumerate(order):
+                coord = equidistant_nodes(shape[i], -1.0, 1.0)[grid[:, i].astype(int)]
+                W += coord[:, None] * 1.7 * std[rank] * Vt[rank][None, :]
+            starts.append(W)
+        return starts or [np.tile(mean, (n_nodes, 1))]
 
     @staticmethod
     def _bmu(X, W):
@@ -154,9 +176,12 @@ class SOM:
 
     def _check_shape(self):
         try:
-            shape = tuple(int(n) for n in self.shape)
+            items = tuple(self.shape)
         except TypeError:
             raise TypeError(f"shape must be a tuple of integers, got {self.shape!r}") from None
+        if any(isinstance(n, bool) or not isinstance(n, (int, np.integer)) for n in items):
+            raise TypeError(f"shape must be a tuple of integers, got {self.shape!r}")
+        shape = tuple(int(n) for n in items)
         if not shape or any(n < 1 for n in shape):
             raise ValueError(f"shape must be a non-empty tuple of positive integers, got {self.shape!r}")
         return shape

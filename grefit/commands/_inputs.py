@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -28,9 +29,13 @@ def load_palm_pose(path=None):
     from ..rig import DEFAULT_PALM_POSE_PATH, PalmPose
 
     try:
-        return PalmPose.load(path or DEFAULT_PALM_POSE_PATH)
+        pose = PalmPose.load(path or DEFAULT_PALM_POSE_PATH)
     except (OSError, ValueError) as e:
         raise UsageError(f"palm pose: {e}") from None
+    if not pose.t[2] > 0:
+        raise UsageError(f"palm pose: {path or DEFAULT_PALM_POSE_PATH}: the palm lies behind the left camera "
+                         f"(t z = {pose.t[2]:g} m); it must be in front of it (t z > 0)")
+    return pose
 
 
 def posture_from_mapping(mapping, where, hand=None):
@@ -113,6 +118,18 @@ def load_angles_csv(path, hand=None):
         check_limits(angles[i], where, hand)
     order = np.argsort(frames, kind="stable")
     return np.asarray(frames)[order], angles[order]
+
+
+def make_out_dir(path):
+    """Create the output folder ``path`` (and its parents); UsageError where that is not possible."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"cannot create the output folder {path}: {e.strerror or e}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise UsageError(f"cannot write into the output folder {path}")
+    return path
 
 
 def check_writable(paths, force):

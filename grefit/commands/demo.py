@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from psom._cli import UsageError
+from psom._cli import UsageError, check_seed
 
 from ..stereo import DEFAULT_STEREO_MODE
 
@@ -30,6 +30,20 @@ def add_arguments(p):
                    help="fingertip detector; oracle = the clip's true tip pixels (default cnn)")
     p.add_argument("--n-eval", type=int, default=100, metavar="N", help="random postures to evaluate (default 100; 0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out folder that holds files of something other than an earlier demo")
+
+
+#: Marks a folder as the demo's own: a later demo may overwrite what it holds without --force.
+MARKER = ".grefit-demo"
+
+
+def check_out_folder(out, force):
+    """UsageError unless ``out`` is new, empty, an earlier demo's folder, or ``force`` is given."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).exists() and not force:
+        raise UsageError(f"{out} holds files that an earlier demo did not write (use --force to write into it)")
 
 
 def clip_accuracy(out_dir, hand=None):
@@ -72,13 +86,21 @@ def run(args):
     from . import evaluate as evaluate_cmd
     from . import process as process_cmd
     from . import synth as synth_cmd
+    from ._inputs import make_out_dir
 
     if args.frames <= 0:
         raise UsageError(f"--frames must be positive, got {args.frames}")
+    if args.n_eval < 0:
+        raise UsageError(f"--n-eval must not be negative, got {args.n_eval}")
+    check_seed(args.seed)
     out = Path(args.out)
+    check_out_folder(out, args.force)
+    make_out_dir(out)
+    (out / MARKER).touch()
     oracle = args.detector == "oracle"
     synth_cmd.run(argparse.Namespace(out_dir=str(out), frames=args.frames, seed=args.seed, rig=None, postures=None,
-                                     fps=30.0, palm=None, background="plain", noise=0.0, blur=0.0, force=True))
+                                     fps=30.0, palm=None, background="plain", noise=0.0, blur=0.0, force=True,
+                                     quiet=args.quiet))
     process_cmd.run(argparse.Namespace(left=str(out / "left.mp4"), right=str(out / "right.mp4"), side_by_side=False,
                                        rig=str(out / "rig.yaml"), palm=None, out=str(out), render=True, mono=False,
                                        force=True, detector="cnn" if oracle else args.detector,

@@ -13,14 +13,15 @@ with hidden fingertips, reported apart) and ``per_finger``.
 from __future__ import annotations
 
 import json
+import sys
 
-from psom._cli import UsageError
+from psom._cli import UsageError, check_seed
 
 from ..stereo import DEFAULT_STEREO_MODE, STEREO_MODES
 
 
 def add_arguments(p):
-    p.add_argument("--n", type=int, default=1000, metavar="N", help="random postures (default 1000)")
+    p.add_argument("--n", type=int, default=None, metavar="N", help="random postures (default 1000)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--rig", metavar="RIG.yaml", help="stereo rig (default data/rig.yaml)")
     p.add_argument("--palm", metavar="PALM.json", help="palm placement (default data/palm_pose.json)")
@@ -69,6 +70,7 @@ def run(args):
     from ..render import RenderError, RenderStyle
     from ._inputs import load_palm_pose, load_postures_json, load_rig
 
+    check_seed(args.seed)
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
     hand = HandModel()
     if args.refine < 0:
@@ -76,8 +78,12 @@ def run(args):
     if args.refine and args.mono:
         raise UsageError("--refine refines stereo measurements; it does not apply with --mono")
     if args.postures:
+        if args.n is not None:  # the file decides; say so rather than drop the option silently
+            print(f"grefit evaluate: note: --n {args.n} is ignored: every posture of {args.postures} is evaluated",
+                  file=sys.stderr)
         angles = load_postures_json(args.postures, hand)
     else:
+        args.n = 1000 if args.n is None else args.n
         if args.n <= 0:
             raise UsageError(f"--n must be positive, got {args.n}")
         angles = random_test_postures(args.n, args.seed, hand, mono=args.mono)

@@ -304,6 +304,7 @@ def run(args):
     from ..hand import HandModel
     from ..pipeline import LabelsDetector, Pipeline, load_detector
     from ..stereo_video import VideoError
+    from ._inputs import make_out_dir
 
     rig, palm, reader, out, outputs, key = prepare(args)
     try:
@@ -317,7 +318,10 @@ def run(args):
             gl_context()
         except RenderError as e:
             raise UsageError(str(e)) from None
-    out.mkdir(parents=True, exist_ok=True)
+    hand = HandModel()
+    pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono, refine=args.refine,
+                    right_check=not args.no_right_check, stereo_mode=args.stereo)
+    make_out_dir(out)
     ckpt = Checkpoint(out, key)
     if ckpt.exists() and not ckpt.matches():
         if not args.force:
@@ -325,9 +329,6 @@ def run(args):
         ckpt.discard()
     resumed, state, times = ckpt.load() if ckpt.exists() else (None, None, {})
     ckpt.start()
-    hand = HandModel()
-    pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono, refine=args.refine,
-                    right_check=not args.no_right_check, stereo_mode=args.stereo)
     if state is not None:
         pipe.tracker.set_state(state)
     start = 0 if resumed is None else int(resumed["frames"][-1]) + 1

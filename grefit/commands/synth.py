@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from psom._cli import UsageError
+from psom._cli import UsageError, check_seed
 
 OUTPUTS = ("left.mp4", "right.mp4", "rig.yaml", "labels.json")
 
@@ -59,10 +59,11 @@ def run(args):
     from ..rig import atomic_write
     from ..synth import label_to_json, render_stereo
     from ..video import VideoSink
-    from ._inputs import check_writable, load_palm_pose, load_rig
+    from ._inputs import check_writable, load_palm_pose, load_rig, make_out_dir
 
-    if not (args.fps > 0):
-        raise UsageError(f"--fps must be positive, got {args.fps:g}")
+    check_seed(args.seed)
+    if not (0 < args.fps <= 1000):
+        raise UsageError(f"--fps must lie in (0, 1000], got {args.fps:g}")
     if args.noise < 0 or args.blur < 0:
         raise UsageError("--noise and --blur must not be negative")
     out = Path(args.out_dir)
@@ -71,7 +72,7 @@ def run(args):
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
     angles = _postures(args)
     check_writable([out / name for name in OUTPUTS], args.force)
-    out.mkdir(parents=True, exist_ok=True)
+    make_out_dir(out)
     style = RenderStyle(background=args.background, noise_sigma=args.noise, blur_sigma=args.blur, seed=args.seed)
     rng = np.random.default_rng(args.seed + 1)
     try:
@@ -81,7 +82,8 @@ def run(args):
     labels = []
     with VideoSink(out / "left.mp4", args.fps, rig.image_size) as left, \
             VideoSink(out / "right.mp4", args.fps, rig.image_size) as right:
-        for i, a in enumerate(tqdm(angles, desc="synth", unit="frame", mininterval=0.5)):
+        for i, a in enumerate(tqdm(angles, desc="synth", unit="frame", mininterval=0.5,
+                                   disable=getattr(args, "quiet", False))):
             lrgb, rrgb, label = render_stereo(a, rig, palm, style, renderer, rng)
             left.write(lrgb)
             right.write(rrgb)

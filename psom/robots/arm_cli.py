@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 
-from .._cli import UsageError
+from .._cli import UsageError, finite_json
 from . import arm
 
 MODE_CHOICES = arm.MODES + ("all",)
@@ -52,8 +53,8 @@ def _parse(args):
     schedule = _choice(args.schedule, SCHEDULE_CHOICES, "schedule")
     nodes = _choice(args.nodes, arm.NODE_KINDS, "nodes")
     points = _number(args.points, "points", int)
-    if points < 8:
-        raise UsageError(f"--points must be at least 8, got {points}")
+    if not 8 <= points <= 100_000:
+        raise UsageError(f"--points must lie in 8..100000, got {points}")
     joint = _number(args.joint, "joint", int)
     if joint not in (2, 3, 4):
         raise UsageError(f"--joint must be 2, 3 or 4, got {joint}")
@@ -68,6 +69,9 @@ def _parse(args):
         folder = os.path.dirname(os.path.abspath(figure))
         if not os.path.isdir(folder):
             raise UsageError(f"--figure: folder {folder} does not exist")
+    if mode == "lazy" and schedule == "decay":  # lazy mode has no soft goal to schedule
+        print(f"psom arm: note: lazy mode has no soft goal, --schedule {schedule} does not apply (schedule: none)",
+              file=sys.stderr)
     modes = arm.MODES if mode == "all" else (mode,)
     schedules = arm.SCHEDULES if schedule == "both" else (schedule,)
     return modes, schedules, points, joint, angle, nodes, figure
@@ -112,7 +116,7 @@ def run(args):
         report_figure(report, tracks, path, figure)
         report["figure"] = figure
     if args.json:
-        print(json.dumps(report))
+        print(json.dumps(finite_json(report)))
     else:
         _print_table(report)
         if figure is not None:

@@ -15,7 +15,7 @@ import os
 import sys
 import time
 
-from .._cli import UsageError
+from .._cli import UsageError, check_seed, finite_json
 
 N_RANGE = (2, 15)
 MAX_N_RANGE = (3, 12)
@@ -64,6 +64,7 @@ def _check(args):
             parent = os.path.dirname(os.path.abspath(args.figure))
             if not os.path.isdir(parent):
                 raise UsageError(f"--figure: no such directory {parent!r}")
+    check_seed(args.seed)
     if not 1 <= args.points <= 100_000:
         raise UsageError(f"--points must lie in 1..100000, got {args.points}")
 
@@ -96,13 +97,14 @@ def _single(args):
                                  f"mean error {row['mean_error_mm']:.2f} mm")
         row["figure"] = args.figure
     if args.json:
-        print(json.dumps(row))
+        print(json.dumps(finite_json(row)))
         return 0
     kind = f"Local PSOM ({args.local}x{args.local}x{args.local} window)" if args.local else "PSOM"
     print(f"{args.n}x{args.n}x{args.n} {args.nodes} {kind}: {row['test_points']} {test} test positions")
     print(f"  mean Cartesian error {row['mean_error_mm']:.3f} mm = {row['relative_error_percent']:.3f} % of the "
           f"{row['workspace_mm']:.1f} mm workspace (max {row['max_error_mm']:.3f} mm)")
-    print(f"  NRMS of theta {row['nrms']:.4f} ({row['nrms_off_fold']:.4f} off the stretched-finger fold), mean angle error {row['mean_angle_error_deg']:.3f} deg "
+    nrms, off = (("n/a" if v is None else f"{v:.4f}") for v in (row["nrms"], row["nrms_off_fold"]))
+    print(f"  NRMS of theta {nrms} ({off} off the stretched-finger fold), mean angle error {row['mean_angle_error_deg']:.3f} deg "
           f"({row['singular_points']} near-singular targets judged in Cartesian space only)")
     print(f"  {row['us_per_query']:.1f} us per query (batch), {100 * row['converged_fraction']:.1f} % converged")
     mw = row["multiway"]
@@ -127,7 +129,7 @@ def _compare(args):
     rows = E.compare(args.max_n, tests, args.points, args.seed, mlp_iter=args.mlp_iter, progress=progress)
     summary = summarise(rows)
     if args.json:
-        print(json.dumps({"rows": rows, "summary": summary, "seconds": time.perf_counter() - t0}))
+        print(json.dumps(finite_json({"rows": rows, "summary": summary, "seconds": time.perf_counter() - t0})))
         return 0
     for test in tests:
         print(format_table(rows, test))

@@ -169,7 +169,7 @@ def write_frames(path, n, size=(640, 480), fps=30.0):
 
 
 @pytest.mark.parametrize("case", ["missing", "junk", "length", "size", "fps", "rig_size", "two_with_sbs",
-                                  "no_right", "rig_missing", "out_is_file", "batch"])
+                                  "no_right", "rig_missing", "out_is_file", "batch", "out_unwritable", "palm_behind"])
 def test_bad_input_is_one_line_exit_2(clip, tmp_path, use_labels, capsys, case):
     left, right = clip / "left.mp4", clip / "right.mp4"
     args = None
@@ -204,12 +204,20 @@ def test_bad_input_is_one_line_exit_2(clip, tmp_path, use_labels, capsys, case):
         (tmp_path / "o").write_text("x")
     elif case == "batch":
         args += ["--batch", "0"]
+    elif case == "out_unwritable":
+        (tmp_path / "plain_file").write_text("x")  # a folder cannot be made inside a file (root or not)
+        args[args.index("--out") + 1] = str(tmp_path / "plain_file" / "o")
+    elif case == "palm_behind":
+        (tmp_path / "palm.json").write_text(json.dumps({"R": np.eye(3).tolist(), "t": [0.0, 0.0, -0.3]}))
+        args += ["--palm", str(tmp_path / "palm.json")]
     rc, cap = run(args, capsys)
     assert rc == 2, cap.err
     lines = cap.err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("grefit process: error:") and "Traceback" not in cap.err
     if case != "out_is_file":
         assert not (tmp_path / "o" / "angles.csv").exists()
+    if case == "palm_behind":  # refused before the output folder (and a checkpoint in it) was made
+        assert not (tmp_path / "o").exists()
 
 
 def test_side_by_side_and_mono(clip, tmp_path, use_labels, capsys):
@@ -250,6 +258,16 @@ def test_labels_instead_of_a_detector_and_demo(clip, tmp_path, capsys):
     for name in ("left.mp4", "right.mp4", "labels.json", "angles.csv", "fingertips.csv", "summary.json",
                  "reconstruction.mp4"):
         assert (tmp_path / "demo" / name).exists()
+    # a second demo may overwrite its own folder; a folder of the user's needs --force
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    rc, cap = run(["demo", "--detector", "oracle", "--out", str(mine), "--frames", "4", "--n-eval", "0", "--quiet"],
+                  capsys)
+    assert rc == 2 and "--force" in cap.err and sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+    rc, cap = run(["demo", "--detector", "oracle", "--out", str(tmp_path / "demo"), "--frames", "4", "--n-eval", "0",
+                   "--quiet", "--seed", "-2"], capsys)
+    assert rc == 2 and "--seed" in cap.err
 
 
 def test_evaluate_json_keys_and_bad_input(tmp_path, capsys):

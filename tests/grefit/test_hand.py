@@ -178,3 +178,8 @@ def test_describe_is_json():
     assert [j["name"] for j in d["joints"]] == list(JOINT_NAMES)
     assert d["hand_length_mm"] == 185.0
     assert set(d["segments"]) == set(FINGERS)
+
+
+def test_non_finite_angles_are_refused():
+    with pytest.raises(ValueError, match="angles_deg holds NaN"):
+        HandModel().fingertips(np.full(20, np.nan))

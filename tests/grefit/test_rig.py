@@ -130,3 +130,8 @@ def test_missing_fields_are_named(tmp_path):
         StereoRig.load(tmp_path / "nosize.yaml")
     with pytest.raises(FileNotFoundError):
         StereoRig.load(tmp_path / "absent.yaml")
+
+
+def test_project_names_the_points_of_a_wrong_shape():
+    with pytest.raises(ValueError, match="points_left_cam"):
+        default_rig().project(np.zeros((5, 2)))

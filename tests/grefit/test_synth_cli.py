@@ -90,3 +90,47 @@ def test_bad_rig_is_a_one_line_error(tmp_path, capsys, content):
     assert err.count("\n") == 0 and "bad.yaml" in err
     assert main(["synth", str(tmp_path / "o"), "--rig", str(tmp_path / "none.yaml")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def _rig_with(tmp_path, **changes):
+    rig = default_rig()
+    K1, T = rig.K1.copy(), rig.T.copy()
+    if "f" in changes:
+        K1[0, 0] = K1[1, 1] = changes["f"]
+    if "T" in changes:
+        T = np.asarray(changes["T"], float)
+    path = tmp_path / "degenerate.yaml"
+    text = tmp_path / "ok.yaml"
+    rig.save(text)
+    # edit the written file, as a user would: the class itself refuses such rigs
+    fs = cv2.FileStorage(str(text), cv2.FILE_STORAGE_READ)
+    out = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    for name in ("K1", "D1", "K2", "D2", "R", "T"):
+        m = fs.getNode(name).mat()
+        out.write(name, {"K1": K1, "T": T.reshape(3, 1)}.get(name, m))
+    out.write("image_width", 640)
+    out.write("image_height", 480)
+    out.release()
+    fs.release()
+    return path
+
+
+@pytest.mark.parametrize("change, words", [({"f": 0.0}, ("K1", "focal")), ({"T": [0, 0, 0]}, ("baseline",))])
+def test_degenerate_rig_is_refused_before_anything_is_written(tmp_path, capsys, change, words):
+    bad = _rig_with(tmp_path, **change)
+    assert main(["synth", str(tmp_path / "o"), "--frames", "2", "--rig", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and all(w in err for w in words), err
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(ValueError, match=words[0]):
+        StereoRig.load(bad)
+
+
+def test_palm_behind_the_camera_and_negative_seed_are_refused(tmp_path, capsys):
+    palm = tmp_path / "palm.json"
+    palm.write_text(json.dumps({"R": [[1, 0, 0], [0, -1, 0], [0, 0, -1]], "t": [0.0, 0.1, -0.37]}))
+    assert main(["synth", str(tmp_path / "o"), "--frames", "2", "--palm", str(palm)]) == 2
+    assert "behind the left camera" in capsys.readouterr().err
+    assert main(["synth", str(tmp_path / "o"), "--frames", "2", "--seed", "-1"]) == 2
+    assert "--seed" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

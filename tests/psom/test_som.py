@@ -35,6 +35,20 @@ def test_som_recovers_the_topology_of_a_shuffled_grid(shape):
         np.testing.assert_allclose(net.weights[a], x)
 
 
+@pytest.mark.parametrize("span", [(1.0, 1.0), (1.0, 0.6), (0.6, 1.0)])
+def test_som_pca_start_fits_a_rectangular_grid_whatever_its_spread(span):
+    # 4 x 6 nodes: with the spans equal the data spread most along the 4-node axis,
+    # across the pairing "longest grid axis along the first principal axis"
+    axes = [np.linspace(0, span[0], 4), np.linspace(0, span[1], 6)]
+    pts = psom.grid_points(axes).reshape(-1, 2)
+    perm = np.random.default_rng(0).permutation(len(pts))
+    som = psom.SOM((4, 6)).fit(pts[perm])
+    assigned = som.predict(pts)
+    assert len({tuple(a) for a in assigned}) == len(pts)
+    assert _is_grid_isomorphism(assigned, (4, 6))
+    assert som.quantization_error_ < 1e-2
+
+
 def test_som_then_psom_refines_with_the_online_rule():
     shape = (4, 4)
     pts = psom.grid_points([np.linspace(0, 1, 4)] * 2).reshape(-1, 2)
@@ -54,6 +68,8 @@ def test_som_validation():
         psom.SOM((3, 3)).fit(np.zeros(5))
     with pytest.raises(ValueError, match="shape"):
         psom.SOM((0, 3)).fit(np.zeros((5, 2)))
+    with pytest.raises(TypeError, match="shape"):
+        psom.SOM((2.5, 5)).fit(np.zeros((5, 2)))
     with pytest.raises(RuntimeError, match="fit"):
         psom.SOM((3, 3)).predict(np.zeros((2, 2)))
     som = psom.SOM((2, 2)).fit(np.random.default_rng(0).normal(size=(20, 3)))

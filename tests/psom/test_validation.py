@@ -75,3 +75,22 @@ def test_node_helpers_reject():
         psom.equidistant_nodes(3, 1.0, 0.0)
     with pytest.raises(TypeError, match="n must be an integer"):
         psom.chebyshev_nodes(2.5)
+
+
+def test_empty_batches_nan_starts_and_complex_weights_are_refused():
+    axes = [np.linspace(0.0, 1.0, 3)] * 2
+    W = np.random.default_rng(0).normal(size=(3, 3, 4))
+    net = psom.PSOM(axes, W)
+    with pytest.raises(ValueError, match="x is an empty batch"):
+        net.complete(np.zeros((0, 4)), np.ones(4))
+    with pytest.raises(ValueError, match="s is an empty batch"):
+        net.manifold(np.zeros((0, 2)))
+    with pytest.raises(ValueError, match="s holds NaN"):
+        net.manifold([np.nan, 0.1])
+    with pytest.raises(ValueError, match="s0 holds NaN"):
+        net.complete(np.zeros(4), np.ones(4), s0=[np.nan, 0.1])
+    with pytest.raises(TypeError, match="weights must be real"):
+        psom.PSOM(axes, W + 1j)
+    # NaN stays allowed where it belongs: the output components of a query
+    res = net.complete(np.array([0.1, 0.2, np.nan, np.nan]), np.array([1.0, 1.0, 0.0, 0.0]))
+    assert np.all(np.isfinite(res.x))

@@ -46,7 +46,7 @@ def test_table_and_figure(tmp_path, capsys):
     (["--mode", "sideways"], "--mode must be one of"),
     (["--schedule", "sometimes"], "--schedule must be one of"),
     (["--points", "many"], "--points must be an integer"),
-    (["--points", "3"], "--points must be at least 8"),
+    (["--points", "3"], "--points must lie in 8..100000"),
     (["--joint", "1"], "--joint must be 2, 3 or 4"),
     (["--angle", "abc"], "--angle must be a number"),
     (["--joint", "3", "--angle", "150"], "outside theta3's range"),

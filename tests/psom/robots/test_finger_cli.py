@@ -79,3 +79,12 @@ def test_argparse_errors_exit_2(capsys, argv):
     with pytest.raises(SystemExit) as e:
         main(["finger"] + argv)
     assert e.value.code == 2
+
+
+def test_json_is_strict_and_seeds_are_checked(capsys):
+    # one random test point: its NRMS has no spread to divide by; the JSON says null, not NaN/Infinity
+    assert main(["finger", "--test", "random", "--points", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
+    assert out["nrms"] is None and out["mean_error_mm"] > 0
+    assert main(["finger", "--test", "random", "--seed", "-1"]) == 2
+    assert "--seed" in capsys.readouterr().err
