@@ -506,10 +506,11 @@ class PostureTracker:
 
     Each call takes a batch of consecutive frames.  Every digit of every
     frame is searched from two starts, and the smaller residual wins: the
-    network's own best-match nodes (a cold start, as :meth:`HandPosture.solve`
-    does) and the best match that cold start reached in the frame before (the
-    warm start, which keeps a digit on the branch it was on when a measurement
-    could be matched two ways).  Both are fixed by the frame and the one
+    network's best-match node for the measurement (a cold start) and the best
+    match that cold start reached in the frame before (the warm start, which
+    keeps a digit on the branch it was on when a measurement could be matched
+    two ways).  Two trials per query, as many as a warm start plus one
+    restart.  Both are fixed by the frame and the one
     before it, so the answers do not depend on how the frames are batched.
     A digit whose tip was not found in a frame keeps the angles it had in the
     frame before (``found`` False flags it).
@@ -560,7 +561,7 @@ class PostureTracker:
         found = np.asarray(found, dtype=bool)
         solve = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
                  "fused": self.posture.solve_fused, "mono": self.posture.solve_mono}[mode or self.mode]
-        cold = solve(measurements, found=found, prev_angles=self.last_angles)
+        cold = solve(measurements, found=found, prev_angles=self.last_angles, max_restarts=0)
         B = cold.found.shape[0]
         own = np.where(cold.found[..., None], cold.s, np.nan)  # each frame's cold best match
         before = np.full((1, 5, 3), np.nan) if self.last_s is None else np.asarray(self.last_s, float)[None]

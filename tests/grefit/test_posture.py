@@ -191,8 +191,8 @@ def test_tracker_answers_do_not_depend_on_the_batching(hand):
         runs.append(np.concatenate([r.angles_deg for r in parts]))
     np.testing.assert_allclose(runs[1], runs[0], atol=1e-9)
     np.testing.assert_allclose(runs[2], runs[0], atol=1e-9)
-    # two starts per digit: never a worse residual than the cold start alone
-    cold = posture.solve(tips, found=found)
+    # two starts per digit: never a worse residual than the cold start (the best-match node) alone
+    cold = posture.solve(tips, found=found, max_restarts=0)
     res = PostureTracker(posture).update(tips, found)
     both = cold.found & res.found
     assert np.all(res.residual[both] <= cold.residual[both] + 1e-12)
