@@ -103,6 +103,9 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="output folder (default: the repository's data/)")
     ap.add_argument("--cache", default=None, help="render cache folder (default /tmp/grefit_detect_cache)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--rig", default=None, metavar="RIG.yaml",
+                    help="render the scenes through this rig's cameras (default data/rig.yaml): "
+                         "train for the rig the detector will see")
     ap.add_argument("--right-fraction", type=float, default=0.5,
                     help="fraction of the scenes rendered through the rig's right camera (default 0.5; "
                          "the cycles before the fifth used 0)")
@@ -132,7 +135,19 @@ def main(argv=None):
     from grefit.detect.data import SceneSampler
 
     t0 = time.time()
-    folder = render_dataset(args.n, args.seed, root=args.cache, log=log, sampler=SceneSampler(p_right=args.right_fraction))
+    rig = None
+    if args.rig:
+        from grefit.rig import StereoRig
+
+        try:
+            rig = StereoRig.load(args.rig)
+        except (OSError, ValueError) as e:
+            ap.error(f"--rig: {e}")
+        if rig.image_size != (640, 480):
+            ap.error(f"--rig: the detector works at 640x480, this rig's images are {rig.image_size[0]}x{rig.image_size[1]}")
+    report["rig"] = os.path.abspath(args.rig) if args.rig else "data/rig.yaml (default)"
+    folder = render_dataset(args.n, args.seed, root=args.cache, log=log, sampler=SceneSampler(p_right=args.right_fraction),
+                            rig=rig)
     ds = load_dataset(folder)
     report["render_s"] = round(float(ds["meta"]["seconds"]), 1)  # what rendering took, cached or not
     log(f"dataset ready in {folder} ({time.time() - t0:.1f} s; rendered in {report['render_s']} s)")

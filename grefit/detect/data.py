@@ -212,8 +212,16 @@ def _crop(img, center, size):
     return img[y0:y0 + size, x0:x0 + size], (x0, y0)
 
 
-def _cache_dir(n, seed, root, n_backgrounds, p_right=0.0):
+def _rig_key(rig):
+    """A short digest of a rig's calibration (for the cache key of renders made through it)."""
+    parts = [np.asarray(a, np.float64).round(9).tobytes() for a in (rig.K1, rig.D1, rig.K2, rig.D2, rig.R, rig.T)]
+    return hashlib.sha1(b"".join(parts) + repr(rig.image_size).encode()).hexdigest()[:12]
+
+
+def _cache_dir(n, seed, root, n_backgrounds, p_right=0.0, rig_key=None):
     spec = {"n": n, "seed": seed, "v": CACHE_VERSION, "big": BIG, "half_big": HALF_BIG}
+    if rig_key is not None:  # renders through another rig than the default
+        spec["rig"] = rig_key
     if n_backgrounds != N_BACKGROUNDS:
         spec["bg"] = n_backgrounds
     if p_right:  # keeps the keys of the left-only sets of earlier cycles
@@ -222,18 +230,23 @@ def _cache_dir(n, seed, root, n_backgrounds, p_right=0.0):
     return os.path.join(root, "d" + hashlib.sha1(key.encode()).hexdigest()[:12])
 
 
-def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_BACKGROUNDS):
-    """Render ``n`` scenes from ``seed`` into the cache (skipped when already there); returns the folder."""
+def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_BACKGROUNDS, rig=None):
+    """Render ``n`` scenes from ``seed`` into the cache (skipped when already there); returns the folder.
+
+    ``rig`` (default :func:`grefit.rig.default_rig`): the cameras the scenes
+    are seen through, e.g. a user's own rig, so that the detector learns the
+    views it will be given.
+    """
     from grefit.render import Renderer
     from grefit.rig import default_rig
 
     root = CACHE_ROOT if root is None else root
     sampler = SceneSampler() if sampler is None else sampler
-    folder = _cache_dir(n, seed, root, n_backgrounds, sampler.p_right)
+    folder = _cache_dir(n, seed, root, n_backgrounds, sampler.p_right, None if rig is None else _rig_key(rig))
     if os.path.exists(os.path.join(folder, "done.json")):
         return folder
     os.makedirs(folder, exist_ok=True)
-    rig = default_rig()
+    rig = default_rig() if rig is None else rig
     w, h = rig.image_size
     renderer = Renderer(width=w, height=h)
     rng = np.random.default_rng(seed)

@@ -100,3 +100,22 @@ def test_right_view_scenes_carry_the_right_cameras_labels():
         assert out.ids[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].max() > 0
     with pytest.raises(ValueError, match="p_right"):
         SceneSampler(p_right=1.5)
+
+
+def test_renders_through_a_given_rig_carry_its_labels(tmp_path):
+    from grefit.rig import StereoRig, default_rig
+
+    base = default_rig()
+    wide = StereoRig(base.K1, base.D1, base.K2, base.D2, base.R, [-0.10, 0.0, 0.0], base.image_size)
+    from grefit.detect.data import SceneSampler
+
+    right = SceneSampler(p_right=1.0, p_no_hand=0.0)  # every scene through the right camera
+    a = render_dataset(3, seed=4, root=str(tmp_path), n_backgrounds=2, sampler=right)
+    b = render_dataset(3, seed=4, root=str(tmp_path), n_backgrounds=2, sampler=right, rig=wide)
+    assert a != b  # the rig is part of the cache key
+    # the same scenes seen from a camera 4 cm further right: every tip lies further left in the image,
+    # by f * 0.04 m / depth (about 100 px at the palm's 0.37 m)
+    ta, tb = np.asarray(load_dataset(a)["tips"]), np.asarray(load_dataset(b)["tips"])
+    shift = ta[..., 0] - tb[..., 0]
+    assert np.all(shift > 60) and np.all(shift < 200)
+    np.testing.assert_allclose(ta[..., 1], tb[..., 1], atol=1e-6)
