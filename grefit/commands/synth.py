@@ -80,14 +80,17 @@ def run(args):
     except RenderError as e:
         raise UsageError(str(e)) from None
     labels = []
-    with VideoSink(out / "left.mp4", args.fps, rig.image_size) as left, \
-            VideoSink(out / "right.mp4", args.fps, rig.image_size) as right:
-        for i, a in enumerate(tqdm(angles, desc="synth", unit="frame", mininterval=0.5,
-                                   disable=getattr(args, "quiet", False))):
-            lrgb, rrgb, label = render_stereo(a, rig, palm, style, renderer, rng)
-            left.write(lrgb)
-            right.write(rrgb)
-            labels.append(label_to_json(label, frame=i))
+    try:  # the sinks drop their partial files on any error, so nothing half-written is left
+        with VideoSink(out / "left.mp4", args.fps, rig.image_size) as left, \
+                VideoSink(out / "right.mp4", args.fps, rig.image_size) as right:
+            for i, a in enumerate(tqdm(angles, desc="synth", unit="frame", mininterval=0.5,
+                                       disable=getattr(args, "quiet", False))):
+                lrgb, rrgb, label = render_stereo(a, rig, palm, style, renderer, rng)
+                left.write(lrgb)
+                right.write(rrgb)
+                labels.append(label_to_json(label, frame=i))
+    except OSError as e:
+        raise UsageError(f"cannot write the videos: {e}") from None
     rig.save(out / "rig.yaml")
     doc = {
         "format": "grefit-labels-1",
