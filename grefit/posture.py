@@ -414,10 +414,8 @@ class HandPosture:
     def _solve(self, meas, p, cols, s0, found, prev_angles, single, mode, max_restarts=None):
         """The batched recall.  ``p``: component weights (d,), or per query (B, 5, d)."""
         search = dict(self.search_mono if mode == "mono" else self.search)
-        if max_restarts is not None:
-            if isinstance(max_restarts, bool) or not isinstance(max_restarts, (int, np.integer)) or max_restarts < 0:
-                raise ValueError(f"max_restarts must be a non-negative integer, got {max_restarts!r}")
-            search["max_restarts"] = int(max_restarts)
+        if max_restarts is not None:  # validated by PSOM.complete
+            search["max_restarts"] = max_restarts
         B = meas.shape[0]
         ok = np.all(np.isfinite(meas), axis=2)
         if found is not None:
@@ -569,8 +567,7 @@ class PostureTracker:
         res = cold
         warmable = found & np.all(np.isfinite(s0), axis=2)
         if np.any(warmable):
-            warm = solve(measurements, s0=np.where(warmable[..., None], s0, 0.0), found=warmable,
-                         prev_angles=self.last_angles, max_restarts=0)
+            warm = solve(measurements, s0=s0, found=warmable, prev_angles=self.last_angles, max_restarts=0)
             better = warmable & (np.nan_to_num(warm.residual, nan=np.inf) < np.nan_to_num(cold.residual, nan=np.inf))
             if np.any(better):
                 res = _pick(cold, warm, better)

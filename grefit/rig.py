@@ -107,13 +107,13 @@ class Rectification(NamedTuple):
         return cv2.remap(image, m1, m2, interpolation)
 
 
-
 def _points3(points):
     """``points`` as an (N, 3) float array; ValueError naming ``points_left_cam`` for other shapes."""
     P = np.asarray(points, dtype=np.float64)
     if P.ndim == 0 or P.shape[-1] != 3:
         raise ValueError(f"points_left_cam must have shape (N, 3), got {P.shape}")
     return P.reshape(-1, 3)
+
 
 class StereoRig:
     """Two calibrated cameras.

@@ -376,7 +376,7 @@ class PSOM:
         -------
         self
         """
-        x2, single = self._as_batch(x, self.d, "x")
+        x2, single = self._as_batch(x, self.d, "x", allow_nan=True)
         if not np.all(np.isfinite(x2)):
             raise ValueError("x must be finite: learning needs complete samples")
         epsilon = float(epsilon)
@@ -403,7 +403,7 @@ class PSOM:
     # -- validation helpers ----------------------------------------------
 
     @staticmethod
-    def _as_batch(v, n, name):
+    def _as_batch(v, n, name, allow_nan=False):
         a = _real_array(v, name)
         if a.ndim == 1 and a.shape[0] == n:
             a, single = a[None, :], True
@@ -413,13 +413,13 @@ class PSOM:
             raise ValueError(f"{name} must have shape ({n},) or (B, {n}), got {a.shape}")
         if a.shape[0] == 0:
             raise ValueError(f"{name} is an empty batch (shape {a.shape}): give at least one row")
-        # parameter-space positions must be finite; queries x may hold NaN in their output components
-        if name != "x" and not np.all(np.isfinite(a)):
+        # parameter-space positions must be finite; queries may hold NaN in their output components
+        if not allow_nan and not np.all(np.isfinite(a)):
             raise ValueError(f"{name} holds NaN or inf")
         return a, single
 
     def _check_query(self, x, p):
-        x2, single = self._as_batch(x, self.d, "x")
+        x2, single = self._as_batch(x, self.d, "x", allow_nan=True)
         B = x2.shape[0]
         if isinstance(p, Schedule):
             table = p.validated(self.d)
@@ -572,13 +572,12 @@ def _real_array(v, name):
     """``v`` as a float array; TypeError (naming ``name``) for non-numbers and complex numbers."""
     try:
         raw = np.asarray(v)
-        if np.iscomplexobj(raw):
-            raise TypeError(f"{name} must be real numbers, got complex values")
-        return np.asarray(raw, dtype=float)
-    except (TypeError, ValueError) as e:
-        if "complex" in str(e) and name in str(e):
-            raise
+        a = None if np.iscomplexobj(raw) else np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
         raise TypeError(f"{name} must be an array of numbers") from None
+    if a is None:
+        raise TypeError(f"{name} must be real numbers, got complex values")
+    return a
 
 
 def _validate_weights(weights, axes):

@@ -89,10 +89,7 @@ def metrics(theta_pred, theta_true, seconds=None):
     err = np.linalg.norm(F.tip(theta_pred) - r_true, axis=1)
     ok = F.lever_arm(r_true) >= SINGULAR_LEVER_MM
     d = theta_pred[ok] - theta_true[ok]
-    dev = _deviation(theta_true[ok])
     off = ok & (theta_true[:, 2] >= FOLD_DEG)
-    d_off = theta_pred[off] - theta_true[off]
-    dev_off = _deviation(theta_true[off])
     ws = F.workspace_length()
     return {
         "test_points": int(len(theta_true)),
@@ -101,24 +98,19 @@ def metrics(theta_pred, theta_true, seconds=None):
         "workspace_mm": ws,
         "relative_error_percent": float(100.0 * err.mean() / ws),
         "max_relative_error_percent": float(100.0 * err.max() / ws),
-        "nrms": _nrms(d, dev),
+        "nrms": _nrms(theta_pred[ok], theta_true[ok]),
         "mean_angle_error_deg": float(np.abs(d).mean()),
-        "nrms_off_fold": _nrms(d_off, dev_off),
+        "nrms_off_fold": _nrms(theta_pred[off], theta_true[off]),
         "us_per_query": None if seconds is None else float(1e6 * seconds / len(theta_true)),
         "singular_points": int((~ok).sum()),
     }
 
 
-
-def _deviation(t):
-    """Deviations of the rows of ``t`` from their mean (none for no rows)."""
-    return t - t.mean(axis=0) if len(t) else t
-
-
-def _nrms(d, dev):
+def _nrms(pred, true):
     """RMS error over the RMS deviation of the targets from their mean; None where the targets do not spread."""
-    spread = float(np.sum(dev ** 2))
-    return float(np.sqrt(np.sum(d ** 2) / spread)) if spread > 0 else None
+    spread = float(np.sum((true - true.mean(axis=0)) ** 2)) if len(true) else 0.0
+    return float(np.sqrt(np.sum((pred - true) ** 2) / spread)) if spread > 0 else None
+
 
 def _timed(fn, repeats=1):
     best, out = np.inf, None
