@@ -410,6 +410,10 @@ class Pipeline:
         -------
         FrameResults
         """
+        with _one_blas_thread():
+            return self._process(frames, lefts, rights, detections, warm, right_detections)
+
+    def _process(self, frames, lefts, rights, detections, warm, right_detections):
         lefts = np.asarray(lefts)
         B = lefts.shape[0]
         frames = np.asarray(frames).reshape(B)
@@ -496,6 +500,26 @@ class Pipeline:
         self.times.refine += t_ref
         self.times.frames += B
         return FrameResults(frames, res.angles_deg, tips_cam, conf, found, hand_seen, measured, xy, res.residual)
+
+
+_BLAS = None
+
+
+def _one_blas_thread():
+    """A context in which numpy's BLAS runs on one thread.
+
+    The pipeline's matrix products are small (the PSOMs' basis over 80
+    nodes, a few hundred queries); OpenBLAS threads them anyway, and its
+    threads stay busy-waiting afterwards on the cores the detector's
+    convolutions need next: on 2 cores ``tools/bench_pipeline.py`` ran
+    95-100 pairs/s with them, 119-126 without.
+    """
+    global _BLAS
+    if _BLAS is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
 
 
 def _tip_window(p_model, mask, image_size, half=REFINE_HALF):
