@@ -191,6 +191,34 @@ def test_no_hand_frames_hold_the_posture(rendered):
     assert not res.hand[1] and res.hand[3]
 
 
+def test_process_holds_numpys_blas_to_one_thread_and_restores_it(rendered):
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    rig, palm, angles, lefts, rights, labels = rendered
+
+    def blas_threads():
+        return [d["num_threads"] for d in threadpoolctl.threadpool_info() if d["user_api"] == "blas"]
+
+    class Recording:
+        seen = None
+
+        def detect(self, images):
+            Recording.seen = blas_threads()
+            return oracle(labels[:len(images)])
+
+        def detect_pair(self, lefts_, rights_):
+            return self.detect(lefts_), oracle_right(labels[:len(lefts_)])
+
+    before = blas_threads()
+    if not before:
+        pytest.skip("numpy has no BLAS that threadpoolctl sees")
+    with threadpoolctl.threadpool_limits(2, user_api="blas"):
+        outside = blas_threads()
+        Pipeline(rig, palm, Recording()).process(np.arange(2), lefts[:2], rights[:2])
+        assert Recording.seen == [1] * len(before)
+        assert blas_threads() == outside
+    assert blas_threads() == before
+
+
 def test_mono_pipeline(rendered):
     rig, palm, angles, lefts, _, labels = rendered
     pipe = Pipeline(rig, palm, mono=True)
