@@ -36,7 +36,7 @@ def train_cnn(args, ds, train_idx, val_idx, out, report, log):
     import torch
 
     from grefit.detect.cnn import split_state
-    from grefit.detect.train import coarse_errors, fine_errors, train_coarse, train_fine
+    from grefit.detect.train import COARSE_LR, CROP_LR, coarse_errors, fine_errors, train_coarse, train_fine
 
     path = os.path.join(out, "detector_cnn.pt")
     stages = [s for s in args.stages.split(",") if s]
@@ -60,10 +60,11 @@ def train_cnn(args, ds, train_idx, val_idx, out, report, log):
         if stage in stages:
             init = have[stage] if args.resume and stage not in fresh else None
             if stage == "coarse":
-                net, hist = train_coarse(ds, train_idx, epochs=epochs[stage], seed=args.seed, log=log, net=init)
+                net, hist = train_coarse(ds, train_idx, epochs=epochs[stage], seed=args.seed, log=log, net=init,
+                                         lr=COARSE_LR * args.lr_scale)
             else:
                 net, hist = train_fine(ds, train_idx, err_pool=pool, epochs=epochs[stage], seed=args.seed, log=log,
-                                       level=stage, net=init)
+                                       level=stage, net=init, lr=CROP_LR * args.lr_scale)
             run = {"seconds": round(time.time() - t0, 1), "epochs": epochs[stage], "loss": hist}
             if init is not None:  # a further training cycle from the weights there were
                 report[stage] = {"runs": report.get(stage, {}).get("runs", [report.get(stage, {})]) + [run]}
@@ -109,7 +110,12 @@ def main(argv=None):
     ap.add_argument("--right-fraction", type=float, default=0.5,
                     help="fraction of the scenes rendered through the rig's right camera (default 0.5; "
                          "the cycles before the fifth used 0)")
+    ap.add_argument("--lr-scale", type=float, default=1.0,
+                    help="multiply every stage's peak learning rate (default 1; below 1 for a gentler "
+                         "--resume cycle)")
     args = ap.parse_args(argv)
+    if not args.lr_scale > 0:
+        raise SystemExit(f"--lr-scale must be > 0, got {args.lr_scale}")
 
     import torch
 

@@ -25,6 +25,9 @@ from .cnn import (COARSE_DOWN, CROP, MID_CROP, CoarseNet, FineNet, MidNet, coars
                   full_to_coarse, soft_argmax)
 from .data import BIG, HALF_BIG
 
+COARSE_LR = 3e-3  # peak learning rates (AdamW, warm-up then cosine decay)
+CROP_LR = 3e-3
+
 __all__ = ["train_coarse", "train_fine", "coarse_errors", "fine_errors", "heatmap_loss", "jitter_crops", "LEVELS",
            "CropLevel"]
 
@@ -141,7 +144,7 @@ def _epoch_order(rng, items):
     return order
 
 
-def train_coarse(ds, train_idx, epochs=10, batch=32, lr=3e-3, seed=0, log=None, max_steps=None, net=None):
+def train_coarse(ds, train_idx, epochs=10, batch=32, lr=COARSE_LR, seed=0, log=None, max_steps=None, net=None):
     """Train stage 1 on the shrunk images ``train_idx`` (``ds["quarter"]``, or ``ds["small"]`` for a 1/8 net).
 
     Returns (net, list of per-epoch mean losses).
@@ -238,7 +241,7 @@ def _own_maps(heat, k):
     return heat[torch.arange(len(k)), torch.as_tensor(k)][:, None]
 
 
-def train_fine(ds, train_idx, err_pool=None, epochs=6, batch=128, lr=3e-3, seed=0, log=None, max_steps=None,
+def train_fine(ds, train_idx, err_pool=None, epochs=6, batch=128, lr=CROP_LR, seed=0, log=None, max_steps=None,
                net=None, level="fine"):
     """Train a crop stage (``level`` "mid" or "fine") on jittered tip crops of the images ``train_idx``.
 
