@@ -55,9 +55,9 @@ def multiway_table(cases):
 def tables(rows, summary):
     """Markdown tables of the results (for docs/finger.md)."""
     out = []
-    methods = [("psom", "equidistant", None), ("psom", "chebyshev", None), ("local-psom", "equidistant", 2),
-               ("rbf", "equidistant", None), ("rbf", "chebyshev", None), ("mlp-3-50-3", "equidistant", None), ("mlp-3-100-3", "equidistant", None),
-               ("mlp-3-30-30-3", "equidistant", None)]
+    baselines = ("rbf", "mlp-3-50-3", "mlp-3-100-3", "mlp-3-30-30-3")
+    methods = [("psom", "equidistant", None), ("psom", "chebyshev", None), ("local-psom", "equidistant", 2)]
+    methods += [(m, nodes, None) for nodes in ("equidistant", "chebyshev") for m in baselines]
     for test in ("grid", "random"):
         name = {"grid": "the 10×10×10 joint-grid set (1000 targets)", "random": "500 random reachable positions"}[test]
         out += [f"**3×3×3 (27 samples), {name}**", "",
@@ -77,24 +77,25 @@ def tables(rows, summary):
             out += ["", f"NRMS ratio best baseline / PSOM: **{s['nrms_ratio']:.1f}×** "
                         f"({s['best_baseline_nrms']['method']}; paper 11.6×); mean Cartesian error ratio: "
                         f"**{s['error_ratio']:.2f}×** ({s['best_baseline_error']['method']})."]
-            if "chebyshev_3x3x3_error_ratio_vs_rbf" in s:
-                out += ["", f"On the Chebyshev samples: PSOM / RBF mean error ratio "
-                            f"**{s['chebyshev_3x3x3_error_ratio_vs_rbf']:.2f}×**, NRMS ratio "
-                            f"**{s['chebyshev_3x3x3_nrms_ratio_vs_rbf']:.2f}×**."]
+            c = s.get("chebyshev_3x3x3")
+            if c:
+                out += ["", f"On the Chebyshev samples (every baseline trained on the same 27 Chebyshev samples): "
+                            f"NRMS ratio best baseline / PSOM **{c['nrms_ratio']:.1f}×** "
+                            f"({c['best_baseline_nrms']['method']}); mean Cartesian error ratio "
+                            f"**{c['error_ratio']:.2f}×** ({c['best_baseline_error']['method']})."]
         out.append("")
     ns = sorted({r["n"] for r in rows})
     out += ["**Mean Cartesian error (mm) / NRMS of θ against knots per axis, random set**", "",
             "| method | " + " | ".join(f"n={n}" for n in ns) + " |", "|---|" + "---|" * len(ns)]
     series = [("psom", "equidistant", None), ("psom", "chebyshev", None)]
     series += [("local-psom", nodes, k) for nodes in ("equidistant", "chebyshev") for k in E.LOCAL_WINDOWS]
-    series += [("rbf", "chebyshev", None)]
-    series += [(m, "equidistant", None) for m in ("rbf", "mlp-3-50-3", "mlp-3-100-3", "mlp-3-30-30-3")]
+    series += [(m, nodes, None) for m in baselines for nodes in ("equidistant", "chebyshev")]
     for method, nodes, local in series:
         cells = []
         for n in ns:
             r = _row(rows, "random", method, n, nodes, local)
             cells.append("—" if r is None else f"{r['mean_error_mm']:.3g} / {r['nrms']:.3g}")
-        label = method + (f" {local}³" if local else "") + (f" ({nodes[:4]})" if method.endswith(("psom", "rbf")) else "")
+        label = method + (f" {local}³" if local else "") + f" ({nodes[:4]})"
         out.append(f"| {label} | " + " | ".join(cells) + " |")
     out += ["", "**Table 8.1 beside ours: NRMS of θ on the grid set / without the stretched-finger fold "
                 "(θ3 < 5°); the thesis in brackets**", "",

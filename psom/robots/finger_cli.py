@@ -168,31 +168,41 @@ def format_table(rows, test, key="mean_error_mm", fmt="{:8.3f}"):
     return "\n".join(out)
 
 
+def _against_baselines(rs, nodes):
+    """The 3x3x3 PSOM on ``nodes`` samples against every baseline trained on the same samples (rows of one test)."""
+    ps = next((r for r in rs if r["method"] == "psom" and r["n"] == 3 and r["nodes"] == nodes), None)
+    base = [r for r in rs if r["n"] == 3 and r["method"] not in ("psom", "local-psom") and r["nodes"] == nodes]
+    if not (ps and base):
+        return {}
+    best_nrms = min(base, key=lambda r: r["nrms"])
+    best_err = min(base, key=lambda r: r["mean_error_mm"])
+    return {
+        "psom_3x3x3_mean_error_mm": ps["mean_error_mm"], "psom_3x3x3_nrms": ps["nrms"],
+        "psom_3x3x3_relative_error_percent": ps["relative_error_percent"],
+        "best_baseline_nrms": {"method": best_nrms["method"], "nrms": best_nrms["nrms"]},
+        "best_baseline_error": {"method": best_err["method"], "mean_error_mm": best_err["mean_error_mm"]},
+        "nrms_ratio": best_nrms["nrms"] / ps["nrms"],
+        "error_ratio": best_err["mean_error_mm"] / ps["mean_error_mm"],
+        "baselines": sorted({r["method"] for r in base}),
+    }
+
+
 def summarise(rows):
-    """The done-when figures of the 3x3x3 comparison and the n = 5 Chebyshev and Local PSOM checks."""
+    """The done-when figures of the 3x3x3 comparison and the n = 5 Chebyshev and Local PSOM checks.
+
+    Per test set: the equidistant (the paper's) 27 samples at the top level,
+    the Chebyshev 27 samples under ``chebyshev_3x3x3``; each compares the
+    PSOM with every baseline trained on the same samples.
+    """
     out = {}
     for test in sorted({r["test"] for r in rows}):
         rs = [r for r in rows if r["test"] == test]
-        ps = next((r for r in rs if r["method"] == "psom" and r["n"] == 3 and r["nodes"] == "equidistant"), None)
-        base = [r for r in rs if r["n"] == 3 and r["method"] not in ("psom", "local-psom") and r["nodes"] == "equidistant"]
-        s = {}
-        if ps and base:
-            best_nrms = min(base, key=lambda r: r["nrms"])
-            best_err = min(base, key=lambda r: r["mean_error_mm"])
-            s.update({
-                "psom_3x3x3_mean_error_mm": ps["mean_error_mm"], "psom_3x3x3_nrms": ps["nrms"],
-                "psom_3x3x3_relative_error_percent": ps["relative_error_percent"],
-                "best_baseline_nrms": {"method": best_nrms["method"], "nrms": best_nrms["nrms"]},
-                "best_baseline_error": {"method": best_err["method"], "mean_error_mm": best_err["mean_error_mm"]},
-                "nrms_ratio": best_nrms["nrms"] / ps["nrms"],
-                "error_ratio": best_err["mean_error_mm"] / ps["mean_error_mm"],
-                "paper_nrms_ratio": 11.6,
-            })
-        pc = next((r for r in rs if r["method"] == "psom" and r["n"] == 3 and r["nodes"] == "chebyshev"), None)
-        rc = next((r for r in rs if r["method"] == "rbf" and r["n"] == 3 and r["nodes"] == "chebyshev"), None)
-        if pc and rc:
-            s["chebyshev_3x3x3_error_ratio_vs_rbf"] = rc["mean_error_mm"] / pc["mean_error_mm"]
-            s["chebyshev_3x3x3_nrms_ratio_vs_rbf"] = rc["nrms"] / pc["nrms"]
+        s = _against_baselines(rs, "equidistant")
+        if s:
+            s["paper_nrms_ratio"] = 11.6
+        cheb = _against_baselines(rs, "chebyshev")
+        if cheb:
+            s["chebyshev_3x3x3"] = cheb
         ch5 = next((r for r in rs if r["method"] == "psom" and r["n"] == 5 and r["nodes"] == "chebyshev"), None)
         if ch5:
             s["chebyshev_5_relative_error_percent"] = ch5["relative_error_percent"]
@@ -214,6 +224,12 @@ def summary_lines(summary):
                 f"NRMS {s['psom_3x3x3_nrms']:.3f}; best baseline NRMS {s['best_baseline_nrms']['nrms']:.3f} "
                 f"({s['best_baseline_nrms']['method']}): ratio {s['nrms_ratio']:.1f}x (paper 11.6x); "
                 f"error ratio {s['error_ratio']:.1f}x vs {s['best_baseline_error']['method']}")
+        c = s.get("chebyshev_3x3x3")
+        if c:
+            lines.append(
+                f"{test}: on the Chebyshev 27 samples: PSOM {c['psom_3x3x3_mean_error_mm']:.2f} mm, NRMS "
+                f"{c['psom_3x3x3_nrms']:.3f}; NRMS ratio {c['nrms_ratio']:.1f}x vs {c['best_baseline_nrms']['method']}, "
+                f"error ratio {c['error_ratio']:.1f}x vs {c['best_baseline_error']['method']}")
         if "chebyshev_5_relative_error_percent" in s:
             lines.append(f"{test}: Chebyshev 5x5x5 PSOM relative error {s['chebyshev_5_relative_error_percent']:.3f} %")
         for k in (2, 3, 4):

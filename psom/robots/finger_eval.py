@@ -196,8 +196,8 @@ def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 
 
     Rows, for every n and test set: the full PSOM (equidistant and Chebyshev),
     the Local PSOM with windows 2, 3, 4 (where they fit; both node kinds), the
-    RBF interpolator (both node kinds) and the three MLPs (on the equidistant
-    set, the paper's samples).  The timings are the best of ``repeats`` runs.
+    RBF interpolator and the three MLPs (each on both node kinds' samples:
+    every baseline sees exactly the samples of the PSOM it is set beside).  The timings are the best of ``repeats`` runs.
     ``progress`` (callable taking a string) hears of each step.
     """
     from .finger_baselines import MLP_ARCHITECTURES, fit_mlp, fit_rbf
@@ -218,7 +218,7 @@ def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 
             axes, W = F.training_set(n, nodes)
             W = W.reshape(-1, W.shape[-1])
             models = [fit_rbf(W[:, F.TIP], W[:, F.THETA])]
-            for name in MLP_ARCHITECTURES if nodes == "equidistant" else ():
+            for name in MLP_ARCHITECTURES:
                 models.append(fit_mlp(name, W[:, F.TIP], W[:, F.THETA], seeds=seeds, max_iter=mlp_iter))
                 say(f"n={n}: {name} trained, loss {models[-1].info['training_loss']:.3g} "
                     f"in {models[-1].info['train_seconds']:.1f} s")

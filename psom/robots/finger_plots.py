@@ -117,9 +117,7 @@ def _series(rows, test):
     for row in rows:
         if row["test"] != test:
             continue
-        label = row["method"]
-        if row["method"] in ("psom", "local-psom", "rbf"):
-            label += f" {row['nodes'][:4]}"
+        label = f"{row['method']} {row['nodes'][:4]}"  # every method on both node kinds' samples
         if row.get("local"):
             label += f" {row['local']}³"
         out.setdefault(label, []).append(row)

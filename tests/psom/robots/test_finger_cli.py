@@ -53,6 +53,15 @@ def test_compare_json_tiny(capsys):
         assert r["n"] == 3 and r["test"] == "random" and r["test_points"] == 30
     assert all("training_loss" in r for r in rows if r["method"].startswith("mlp"))
     assert "nrms_ratio" in out["summary"]["random"]
+    # every baseline is trained on both node kinds' samples, each compared with its own PSOM
+    for nodes in ("equidistant", "chebyshev"):
+        assert {r["method"] for r in rows if r["nodes"] == nodes} == methods
+    cheb = out["summary"]["random"]["chebyshev_3x3x3"]
+    assert cheb["baselines"] == ["mlp-3-100-3", "mlp-3-30-30-3", "mlp-3-50-3", "rbf"]
+    ps = next(r for r in rows if r["method"] == "psom" and r["nodes"] == "chebyshev" and r["local"] is None)
+    best = min((r for r in rows if r["nodes"] == "chebyshev" and r["method"] not in ("psom", "local-psom")),
+               key=lambda r: r["mean_error_mm"])
+    assert cheb["error_ratio"] == pytest.approx(best["mean_error_mm"] / ps["mean_error_mm"])
 
 
 @pytest.mark.parametrize("argv", [
