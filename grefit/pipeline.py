@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from psom._threads import one_blas_thread
+
 from .posture import HandPosture, PostureTracker
 from .stereo import DEFAULT_STEREO_MODE, STEREO_MODES, TipStereo, depth_range_for, to_camera, to_hand
 
@@ -410,7 +412,9 @@ class Pipeline:
         -------
         FrameResults
         """
-        with _one_blas_thread():
+        # numpy's BLAS threads would busy-wait on the cores the detector needs next (psom._threads):
+        # on 2 cores tools/bench_pipeline.py ran 95-100 pairs/s with them, 119-126 without
+        with one_blas_thread():
             return self._process(frames, lefts, rights, detections, warm, right_detections)
 
     def _process(self, frames, lefts, rights, detections, warm, right_detections):
@@ -500,26 +504,6 @@ class Pipeline:
         self.times.refine += t_ref
         self.times.frames += B
         return FrameResults(frames, res.angles_deg, tips_cam, conf, found, hand_seen, measured, xy, res.residual)
-
-
-_BLAS = None
-
-
-def _one_blas_thread():
-    """A context in which numpy's BLAS runs on one thread.
-
-    The pipeline's matrix products are small (the PSOMs' basis over 80
-    nodes, a few hundred queries); OpenBLAS threads them anyway, and its
-    threads stay busy-waiting afterwards on the cores the detector's
-    convolutions need next: on 2 cores ``tools/bench_pipeline.py`` ran
-    95-100 pairs/s with them, 119-126 without.
-    """
-    global _BLAS
-    if _BLAS is None:
-        from threadpoolctl import ThreadpoolController
-
-        _BLAS = ThreadpoolController()
-    return _BLAS.limit(limits=1, user_api="blas")
 
 
 def _tip_window(p_model, mask, image_size, half=REFINE_HALF):

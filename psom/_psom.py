@@ -8,6 +8,7 @@ from scipy.spatial import cKDTree
 from ._basis import barycentric_weights, contract_grid, lagrange_basis, lagrange_columns, tensor_basis
 from ._nodes import grid_points, validate_axes
 from ._search import CompletionResult, Schedule, levenberg_marquardt
+from ._threads import one_blas_thread
 
 __all__ = ["PSOM", "LocalPSOM"]
 
@@ -238,6 +239,14 @@ class PSOM:
         if self.engine == "numba":
             return self._complete_compiled(cols, x, P, table, s0, lo, hi, max_iter, n_trials_max, tol, ftol,
                                            threshold, atol)
+        with one_blas_thread():
+            return self._complete_vectorised(cols, x, P, p_first, table, s0, lo, hi, max_iter, n_trials_max, tol,
+                                             ftol, threshold, atol)
+
+    def _complete_vectorised(self, cols, x, P, p_first, table, s0, lo, hi, max_iter, n_trials_max, tol, ftol,
+                             threshold, atol):
+        """The numpy search: trials from ranked nodes (or ``s0``) over the queries still above ``threshold``."""
+        B = x.shape[0]
         n_nodes = max(n_trials_max - (1 if s0 is not None else 0), 1)
         ranked = np.concatenate([self._rank_nodes(x[c:c + self.chunk], p_first[c:c + self.chunk], n_nodes, cols)
                                  for c in range(0, B, self.chunk)])
