@@ -15,6 +15,7 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=EVAL_SEED, metavar="S",
                    help=f"seed of the held-out renders (default {EVAL_SEED}; training used others)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--cnn", metavar="PATH", help="CNN weights (default data/detector_cnn.pt)")
     p.add_argument("--llm", metavar="PATH", help="LLM weights (default data/detector_llm.npz)")
 
@@ -39,7 +40,7 @@ def run(args):
     from ..detect.evaluate import evaluate
 
     detectors = [("cnn", _load(CNNDetector, args.cnn, "cnn")), ("llm-gabor", _load(LLMDetector, args.llm, "llm"))]
-    report = evaluate(detectors, n=args.n, seed=args.seed)
+    report = evaluate(detectors, n=args.n, seed=args.seed, progress=not args.quiet)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0

@@ -31,8 +31,11 @@ EVAL_SEED = 20260  # the training renders use other seeds (tools/train_detector.
 CONF_THRESHOLD = 0.5
 
 
-def heldout_set(n, seed=EVAL_SEED, trans_m=0.02, rot_deg=15.0, p_no_hand=0.05):
-    """Render ``n`` held-out left views; returns (images (n, H, W, 3), tips (n, 5, 2), visible (n, 5), hand (n,))."""
+def heldout_set(n, seed=EVAL_SEED, trans_m=0.02, rot_deg=15.0, p_no_hand=0.05, progress=False):
+    """Render ``n`` held-out left views; returns (images (n, H, W, 3), tips (n, 5, 2), visible (n, 5), hand (n,)).
+
+    ``progress``: a progress bar on stderr while rendering.
+    """
     from grefit.render import Renderer, RenderStyle
     from grefit.rig import default_rig
     from grefit.synth import render_stereo
@@ -48,7 +51,12 @@ def heldout_set(n, seed=EVAL_SEED, trans_m=0.02, rot_deg=15.0, p_no_hand=0.05):
     tips = np.zeros((n, 5, 2))
     visible = np.zeros((n, 5), bool)
     hand = np.zeros(n, bool)
-    for i in range(n):
+    frames = range(n)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc="render held-out", unit="frame", mininterval=0.5, leave=False)
+    for i in frames:
         angles, pose, _, no_hand = sampler.scene(rng)
         style = RenderStyle.random(rng)
         left, _, label = render_stereo(angles, rig, pose, style=style, renderer=renderer, rng=rng)
@@ -105,12 +113,20 @@ def evaluate_detector(name, detector, images, tips, visible, hand):
     }
 
 
-def evaluate(detectors, n=200, seed=EVAL_SEED):
-    """``detectors``: list of (name, detector).  Returns the ``detect-eval`` report dict."""
+def evaluate(detectors, n=200, seed=EVAL_SEED, progress=False):
+    """``detectors``: list of (name, detector).  Returns the ``detect-eval`` report dict.
+
+    ``progress``: progress bars on stderr (rendering, then one step per detector).
+    """
     import torch
 
     torch.set_num_threads(2)
-    images, tips, visible, hand = heldout_set(n, seed)
-    rows = [evaluate_detector(name, d, images, tips, visible, hand) for name, d in detectors]
+    images, tips, visible, hand = heldout_set(n, seed, progress=progress)
+    todo = detectors
+    if progress:
+        from tqdm import tqdm
+
+        todo = tqdm(detectors, desc="evaluate detectors", unit="detector", leave=False)
+    rows = [evaluate_detector(name, d, images, tips, visible, hand) for name, d in todo]
     return {"n_frames": int(n), "seed": int(seed), "image_size": [int(images.shape[2]), int(images.shape[1])],
             "detectors": rows}
