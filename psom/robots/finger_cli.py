@@ -40,6 +40,8 @@ def add_arguments(parser):
     parser.add_argument("--max-n", type=int, default=10, help="with --compare: the largest n (default 10)")
     parser.add_argument("--mlp-iter", type=int, default=5000,
                         help="with --compare: L-BFGS iteration cap per MLP and seed (default 5000)")
+    parser.add_argument("--quiet", action="store_true",
+                        help="with --compare: no progress messages on stderr (shown even with --json)")
 
 
 def _check(args):
@@ -125,7 +127,8 @@ def _compare(args):
 
     tests = (args.test,) if args.test else E.TESTS
     t0 = time.perf_counter()
-    progress = None if args.json else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    # stderr, so that the progress shows through the many minutes of MLP training even with --json
+    progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     rows = E.compare(args.max_n, tests, args.points, args.seed, mlp_iter=args.mlp_iter, progress=progress)
     summary = summarise(rows)
     if args.json:

@@ -42,8 +42,11 @@ def test_text_output(capsys):
 
 
 def test_compare_json_tiny(capsys):
-    out = _json(capsys, ["finger", "--compare", "--max-n", "3", "--test", "random", "--points", "30",
-                         "--mlp-iter", "5", "--json"])
+    assert main(["finger", "--compare", "--max-n", "3", "--test", "random", "--points", "30", "--mlp-iter", "5",
+                 "--json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert "n=3: PSOMs done" in captured.err  # progress on stderr, the JSON alone on stdout
     rows = out["rows"]
     methods = {r["method"] for r in rows}
     assert methods == {"psom", "local-psom", "rbf", "mlp-3-50-3", "mlp-3-100-3", "mlp-3-30-30-3"}
