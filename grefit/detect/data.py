@@ -218,8 +218,17 @@ def _rig_key(rig):
     return hashlib.sha1(b"".join(parts) + repr(rig.image_size).encode()).hexdigest()[:12]
 
 
-def _cache_dir(n, seed, root, n_backgrounds, p_right=0.0, rig_key=None):
+def _sampler_key(sampler):
+    """The scene sampler's settings that differ from the defaults (the defaults keep the earlier cycles' keys)."""
+    default = SceneSampler()
+    return {name: getattr(sampler, name) for name in ("trans_m", "rot_deg", "p_no_hand")
+            if getattr(sampler, name) != getattr(default, name)}
+
+
+def _cache_dir(n, seed, root, n_backgrounds, p_right=0.0, rig_key=None, sampler_key=None):
     spec = {"n": n, "seed": seed, "v": CACHE_VERSION, "big": BIG, "half_big": HALF_BIG}
+    if sampler_key:  # renders with other palm placements or another share of empty scenes
+        spec["sampler"] = sampler_key
     if rig_key is not None:  # renders through another rig than the default
         spec["rig"] = rig_key
     if n_backgrounds != N_BACKGROUNDS:
@@ -242,7 +251,8 @@ def render_dataset(n, seed, root=None, log=None, sampler=None, n_backgrounds=N_B
 
     root = CACHE_ROOT if root is None else root
     sampler = SceneSampler() if sampler is None else sampler
-    folder = _cache_dir(n, seed, root, n_backgrounds, sampler.p_right, None if rig is None else _rig_key(rig))
+    folder = _cache_dir(n, seed, root, n_backgrounds, sampler.p_right, None if rig is None else _rig_key(rig),
+                        _sampler_key(sampler))
     if os.path.exists(os.path.join(folder, "done.json")):
         return folder
     os.makedirs(folder, exist_ok=True)

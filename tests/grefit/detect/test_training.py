@@ -119,3 +119,14 @@ def test_renders_through_a_given_rig_carry_its_labels(tmp_path):
     shift = ta[..., 0] - tb[..., 0]
     assert np.all(shift > 60) and np.all(shift < 200)
     np.testing.assert_allclose(ta[..., 1], tb[..., 1], atol=1e-6)
+
+
+def test_the_samplers_settings_are_part_of_the_render_cache_key(tmp_path):
+    from grefit.detect.data import SceneSampler
+
+    # no scene has a hand with p_no_hand=1: a cache hit on the default sampler's renders would hold hands
+    empty = render_dataset(2, seed=4, root=str(tmp_path), n_backgrounds=2, sampler=SceneSampler(p_no_hand=1.0))
+    usual = render_dataset(2, seed=4, root=str(tmp_path), n_backgrounds=2, sampler=SceneSampler(p_no_hand=0.0))
+    assert empty != usual
+    assert not np.asarray(load_dataset(empty)["hand"]).any() and np.asarray(load_dataset(usual)["hand"]).all()
+    assert render_dataset(2, seed=4, root=str(tmp_path), n_backgrounds=2, sampler=SceneSampler(p_no_hand=0.0)) == usual
