@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from psom._threads import one_blas_thread
+from psom._threads import single_threaded
 
 from .posture import HandPosture, PostureTracker
 from .stereo import DEFAULT_STEREO_MODE, STEREO_MODES, TipStereo, depth_range_for, to_camera, to_hand
@@ -412,9 +412,9 @@ class Pipeline:
         -------
         FrameResults
         """
-        # numpy's BLAS threads would busy-wait on the cores the detector needs next (psom._threads):
-        # on 2 cores tools/bench_pipeline.py ran 95-100 pairs/s with them, 119-126 without
-        with one_blas_thread():
+        # numpy's BLAS and numba's threads would busy-wait on the cores the detector needs next
+        # (psom._threads): on 2 cores tools/bench_pipeline.py ran 95-100 pairs/s with BLAS threads, 119-126 without
+        with single_threaded():
             return self._process(frames, lefts, rights, detections, warm, right_detections)
 
     def _process(self, frames, lefts, rights, detections, warm, right_detections):

@@ -191,8 +191,9 @@ def test_no_hand_frames_hold_the_posture(rendered):
     assert not res.hand[1] and res.hand[3]
 
 
-def test_process_holds_numpys_blas_to_one_thread_and_restores_it(rendered):
+def test_process_holds_blas_and_numba_to_one_thread_and_restores_them(rendered):
     threadpoolctl = pytest.importorskip("threadpoolctl")
+    numba = pytest.importorskip("numba")
     rig, palm, angles, lefts, rights, labels = rendered
 
     def blas_threads():
@@ -203,6 +204,7 @@ def test_process_holds_numpys_blas_to_one_thread_and_restores_it(rendered):
 
         def detect(self, images):
             Recording.seen = blas_threads()
+            Recording.numba = numba.get_num_threads()
             return oracle(labels[:len(images)])
 
         def detect_pair(self, lefts_, rights_):
@@ -214,8 +216,9 @@ def test_process_holds_numpys_blas_to_one_thread_and_restores_it(rendered):
     with threadpoolctl.threadpool_limits(2, user_api="blas"):
         outside = blas_threads()
         Pipeline(rig, palm, Recording()).process(np.arange(2), lefts[:2], rights[:2])
-        assert Recording.seen == [1] * len(before)
+        assert Recording.seen == [1] * len(before) and Recording.numba == 1
         assert blas_threads() == outside
+    assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
     assert blas_threads() == before
 
 
