@@ -1,6 +1,8 @@
-"""numpy's BLAS held to one thread around work made of many small products."""
+"""numpy's BLAS (and numba) held to one thread around work made of many small products."""
 
 from __future__ import annotations
+
+from contextlib import contextmanager
 
 __all__ = ["one_blas_thread", "single_threaded"]
 
@@ -25,7 +27,8 @@ def one_blas_thread():
     return _CONTROLLER.limit(limits=1, user_api="blas")
 
 
-class single_threaded:
+@contextmanager
+def single_threaded():
     """A context in which numpy's BLAS and psom's compiled (numba) search each run on one thread.
 
     For work of small batches beside other busy threads (a detector, a video
@@ -34,22 +37,12 @@ class single_threaded:
     with numba's two threads and 72-73 with one, in the same slow spell of
     the machine.  Both limits are restored on exit.
     """
+    import numba
 
-    def __enter__(self):
-        self._blas = one_blas_thread()
-        self._blas.__enter__()
-        self._numba = None
+    before = numba.get_num_threads()
+    with one_blas_thread():
+        numba.set_num_threads(1)
         try:
-            import numba
-
-            self._numba = (numba, numba.get_num_threads())
-            numba.set_num_threads(1)
-        except Exception:  # noqa: BLE001 - no numba, or no parallel backend: nothing to limit
-            self._numba = None
-        return self
-
-    def __exit__(self, *exc):
-        if self._numba is not None:
-            numba, n = self._numba
-            numba.set_num_threads(n)
-        return self._blas.__exit__(*exc)
+            yield
+        finally:
+            numba.set_num_threads(before)

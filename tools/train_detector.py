@@ -115,7 +115,7 @@ def main(argv=None):
                          "--resume cycle)")
     args = ap.parse_args(argv)
     if not args.lr_scale > 0:
-        raise SystemExit(f"--lr-scale must be > 0, got {args.lr_scale}")
+        ap.error(f"--lr-scale must be > 0, got {args.lr_scale}")
 
     import torch
 
