@@ -33,7 +33,11 @@ def barycentric_weights(nodes):
     diff = x[..., :, None] - x[..., None, :]
     n = x.shape[-1]
     diff[..., np.arange(n), np.arange(n)] = 1.0
-    return 1.0 / np.prod(diff, axis=-1)
+    prod = np.prod(diff, axis=-1)
+    if not np.all(np.isfinite(prod)) or np.any(prod == 0):
+        raise ValueError("nodes must be finite and distinct, with products of their differences within float range "
+                         "(repeated node coordinates have no Lagrange basis)")
+    return 1.0 / prod
 
 
 def lagrange_columns(nodes, s, weights, derivative=True):

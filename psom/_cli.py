@@ -36,9 +36,43 @@ def finite_json(obj):
     return obj
 
 
-def build_parser(prog, description, commands):
-    """An argparse parser with one subparser per importable command module."""
-    parser = argparse.ArgumentParser(prog=prog, description=description)
+class OneLineParser(argparse.ArgumentParser):
+    """An argparse parser whose usage errors are one line on stderr (exit status 2), like :class:`UsageError`'s.
+
+    ``--help`` still prints the full usage; only the error path drops it.
+    Subparsers made by :meth:`add_subparsers` are of this class too.
+    """
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def check_figure(path, force=False, option="--figure"):
+    """UsageError unless ``path`` names a .png file that can be written (checked before any work is done).
+
+    An existing file is overwritten only with ``force`` (the commands' ``--force``).
+    """
+    if not path.lower().endswith(".png"):
+        raise UsageError(f"{option} must name a .png file, got {path!r}")
+    if os.path.isdir(path):
+        raise UsageError(f"{option}: {path!r} is a directory, not a file")
+    if os.path.exists(path) and not force:
+        raise UsageError(f"{option}: {path!r} exists (use --force to overwrite)")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        what = "is a file, not a folder" if os.path.exists(folder) else "does not exist"
+        raise UsageError(f"{option}: folder {folder} {what}")
+    if not os.access(folder, os.W_OK | os.X_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise UsageError(f"{option}: {path!r} is not writable")
+    return path
+
+
+def build_parser(prog, description, commands, parser_class=argparse.ArgumentParser):
+    """An argparse parser with one subparser per importable command module.
+
+    ``parser_class`` (e.g. :class:`OneLineParser`) is used for the parser and its subparsers.
+    """
+    parser = parser_class(prog=prog, description=description)
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (modname, help_) in commands.items():
         try:

@@ -8,10 +8,13 @@ Layout (every entry a plain numpy array, readable without this package)::
     axis_0 … axis_{m-1}   (n_i,) float64  node coordinates per axis
     margin    float64  search-box margin (fraction of each axis' span)
     window    int64    LocalPSOM only: nodes per axis of the sub-grid
+    max_shifts int64   LocalPSOM only, optional (default 4): window moves per trial
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
 import tempfile
 
@@ -22,24 +25,46 @@ __all__ = ["save", "load"]
 FORMAT = "psom-npz-1"
 
 
+class NoSuchFileError(FileNotFoundError, ValueError):
+    """:func:`load` of a path that does not exist: a FileNotFoundError, and a ValueError like every other bad path."""
+
+
 def save(net, path):
     """Write ``net`` (a PSOM or LocalPSOM) to ``path`` atomically."""
-    from ._psom import LocalPSOM
+    from ._psom import PSOM, LocalPSOM
 
-    path = os.fspath(path)
+    if not isinstance(net, PSOM):
+        raise TypeError(f"net must be a PSOM or LocalPSOM, got {type(net).__name__}")
+    path = _path(path)
     if not path.endswith(".npz"):
         raise ValueError(f"path must end in .npz, got {path!r}")
+    if os.path.isdir(path):
+        raise ValueError(f"path {path!r} is a directory")
     arrays = {"format": np.array(FORMAT), "kind": np.array(type(net).__name__ if isinstance(net, LocalPSOM) else "PSOM"),
               "weights": net.weights, "margin": np.array(net.margin)}
     for i, a in enumerate(net.axes):
         arrays[f"axis_{i}"] = a
     if isinstance(net, LocalPSOM):
         arrays["window"] = np.array(net.window)
+        arrays["max_shifts"] = np.array(net.max_shifts)
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(suffix=".npz", dir=folder)
+    if not os.path.isdir(folder):
+        raise ValueError(f"path {path!r}: no such directory {folder!r}")
+    with atomic_file(path) as f:
+        np.savez(f, **arrays)
+
+
+@contextlib.contextmanager
+def atomic_file(path):
+    """Write ``path`` through a temporary file beside it: a binary file object, moved into place on success.
+
+    On an exception the temporary file is removed and ``path`` is left as it was.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=os.path.splitext(path)[1], dir=folder)
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
+            yield f
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -56,19 +81,52 @@ def load(path):
     """
     from ._psom import PSOM, LocalPSOM
 
+    path = _path(path)
+    if not os.path.exists(path):
+        raise NoSuchFileError(errno.ENOENT, f"path {path!r}: no such file")
     try:
-        with np.load(os.fspath(path), allow_pickle=False) as z:
+        with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as e:
-        raise ValueError(f"path {os.fspath(path)!r} is not a readable .npz file: {e}") from None
-    if str(data.get("format", "")) != FORMAT:
-        raise ValueError(f"path {os.fspath(path)!r} is not a {FORMAT} file")
+    except (OSError, ValueError, EOFError) as e:
+        raise ValueError(f"path {path!r} is not a readable .npz file ({type(e).__name__})") from None
+    except (AttributeError, TypeError):  # a plain .npy array: np.load gives no archive
+        raise ValueError(f"path {path!r} is not a .npz archive") from None
+    if _text(data.get("format")) != FORMAT:
+        raise ValueError(f"path {path!r} is not a {FORMAT} file")
     m = sum(1 for k in data if k.startswith("axis_"))
+    missing = [k for k in ("kind", "weights", "margin", *(f"axis_{i}" for i in range(m))) if k not in data]
+    if missing:
+        raise ValueError(f"path {path!r}: {FORMAT} file lacks {', '.join(missing)}")
     axes = [data[f"axis_{i}"] for i in range(m)]
-    kind = str(data["kind"])
-    margin = float(data["margin"])
+    kind = _text(data["kind"])
+    margin = _scalar(data, "margin", path)
     if kind == "LocalPSOM":
-        return LocalPSOM(axes, data["weights"], window=int(data["window"]), margin=margin)
+        if "window" not in data:
+            raise ValueError(f"path {path!r}: a LocalPSOM file lacks window")
+        window = _scalar(data, "window", path, int)
+        max_shifts = _scalar(data, "max_shifts", path, int) if "max_shifts" in data else 4
+        return LocalPSOM(axes, data["weights"], window=window, margin=margin, max_shifts=max_shifts)
     if kind == "PSOM":
         return PSOM(axes, data["weights"], margin=margin)
-    raise ValueError(f"unknown network kind {kind!r} in {os.fspath(path)!r}")
+    raise ValueError(f"unknown network kind {kind!r} in {path!r}")
+
+
+def _path(path):
+    try:
+        return os.fspath(path)
+    except TypeError:
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}") from None
+
+
+def _text(a):
+    """The string held by a 0-d array, or None."""
+    a = np.asarray(a) if a is not None else None
+    return str(a) if a is not None and a.ndim == 0 and a.dtype.kind in "US" else None
+
+
+def _scalar(data, key, path, kind=float):
+    a = np.asarray(data[key])
+    if a.ndim != 0 or a.dtype.kind not in ("iu" if kind is int else "iuf"):
+        raise ValueError(f"path {path!r}: {key} must be a single {'integer' if kind is int else 'number'}, "
+                         f"got {a.dtype} of shape {a.shape}")
+    return kind(a)

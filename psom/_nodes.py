@@ -21,7 +21,7 @@ def equidistant_nodes(n, lo=0.0, hi=1.0):
     """
     n = _check_count(n)
     lo, hi = _check_interval(lo, hi)
-    return np.linspace(lo, hi, n)
+    return _distinct(np.linspace(lo, hi, n), lo, hi)
 
 
 def chebyshev_nodes(n, lo=-1.0, hi=1.0):
@@ -44,7 +44,7 @@ def chebyshev_nodes(n, lo=-1.0, hi=1.0):
     lo, hi = _check_interval(lo, hi)
     j = np.arange(n, 0, -1)  # descending j gives ascending cosines
     z = np.cos((2 * j - 1) * np.pi / (2 * n))
-    return 0.5 * (lo + hi) + 0.5 * (hi - lo) * z
+    return _distinct(0.5 * (lo + hi) + 0.5 * (hi - lo) * z, lo, hi)
 
 
 def grid_points(axes):
@@ -76,9 +76,12 @@ def validate_axes(axes, name="axes"):
     out = []
     for i, a in enumerate(items):
         try:
-            a = np.asarray(a, dtype=float)
+            raw = np.asarray(a)
+            a = None if np.iscomplexobj(raw) else np.asarray(raw, dtype=float)
         except (TypeError, ValueError):
             raise TypeError(f"{name}[{i}] must be a 1-D array of numbers") from None
+        if a is None:
+            raise TypeError(f"{name}[{i}] must be real numbers, got complex values")
         if a.ndim != 1:
             raise ValueError(f"{name}[{i}] must be 1-D, got shape {a.shape}")
         if a.size < 2:
@@ -103,7 +106,18 @@ def _check_count(n):
 
 
 def _check_interval(lo, hi):
+    for name, v in (("lo", lo), ("hi", hi)):
+        # a real number: Python or numpy scalars, 0-d arrays; not bool, str, None or sequences
+        if isinstance(v, (bool, np.bool_, str, bytes)) or np.ndim(v) != 0 or np.asarray(v).dtype.kind not in "iuf":
+            raise TypeError(f"{name} must be a number, got {type(v).__name__}")
     lo, hi = float(lo), float(hi)
     if not (np.isfinite(lo) and np.isfinite(hi)) or not lo < hi:
         raise ValueError(f"need finite lo < hi, got lo={lo}, hi={hi}")
     return lo, hi
+
+
+def _distinct(nodes, lo, hi):
+    """``nodes`` unless rounding made two of them equal (``hi - lo`` too small for n nodes)."""
+    if not np.all(np.diff(nodes) > 0):
+        raise ValueError(f"lo={lo} and hi={hi} are too close for {nodes.size} distinct node coordinates")
+    return nodes

@@ -62,11 +62,15 @@ class PSOM:
         **kwargs : passed to the constructor (``margin``, ``window``).
         """
         axes = validate_axes(axes)
+        if not callable(func):
+            raise TypeError(f"func must be a callable (N, m) -> (N, d), got {type(func).__name__}")
         pts = grid_points(axes)
         shape = pts.shape[:-1]
-        vals = np.asarray(func(pts.reshape(-1, len(axes))), dtype=float)
+        vals = _real_array(func(pts.reshape(-1, len(axes))), "func's return value")
         if vals.ndim != 2 or vals.shape[0] != pts[..., 0].size:
             raise ValueError(f"func must return an (N, d) array for N={pts[..., 0].size} node positions, got shape {vals.shape}")
+        if not np.all(np.isfinite(vals)):
+            raise ValueError(f"func returned non-finite values at {int((~np.isfinite(vals)).any(axis=1).sum())} node positions")
         return cls(axes, vals.reshape(shape + (vals.shape[1],)), **kwargs)
 
     def _prepare(self):
@@ -188,6 +192,8 @@ class PSOM:
         for name, v in (("max_iter", max_iter), ("max_restarts", max_restarts)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        tol, ftol, restart_cost = (_non_negative(v, name) for v, name in
+                                   ((tol, "tol"), (ftol, "ftol"), (restart_cost, "restart_cost")))
         margin = self.margin if margin is None else _validate_margin(margin)
         span = self._a_hi - self._a_lo
         lo, hi = self._a_lo - margin * span, self._a_hi + margin * span
@@ -204,9 +210,26 @@ class PSOM:
         out = self._complete_columns(cols, xc, None if table is not None else Pc, table, s0, lo, hi,
                                      max_iter, max_restarts, (tol, ftol), restart_cost)
         best_s = out[0]
+        w = self._manifold_for(best_s)
         eps = 1e-9 * span
         outside = np.any((best_s < self._a_lo - eps) | (best_s > self._a_hi + eps), axis=1)
-        res = CompletionResult(self._manifold_for(best_s), best_s, out[1], out[2], outside, out[3], out[4])
+        # With a box no wider than the node range (margin 0) s* cannot leave it:
+        # a best match held on the border while the cost pulls outwards marks
+        # a query beyond the trained region as well.
+        on_lo, on_hi = best_s <= lo + eps, best_s >= hi - eps
+        held = ~outside & np.any(on_lo | on_hi, axis=1)
+        if held.any():
+            p_last = P[held] if schedule is None else np.broadcast_to(schedule[-1], (int(held.sum()), self.d))
+            g = np.einsum("bk,bkm->bm", p_last * (w[held] - x2[held]), self.jacobian(best_s[held]))
+            scale = (p_last @ self._var)[:, None] + 1e-300
+            pull = 1e-6 * scale / span
+            outside[held] = np.any((on_lo[held] & (g > pull)) | (on_hi[held] & (g < -pull)), axis=1)
+        cost = out[1]
+        if schedule is not None and max_iter < schedule.shape[0] - 1:
+            # the iterations ended before the schedule reached its final row:
+            # report the cost under the final weights, as documented
+            cost = ((w - x2) ** 2) @ schedule[-1]
+        res = CompletionResult(w, best_s, cost, out[2], outside, out[3], out[4])
         return res._squeeze() if single else res
 
     #: queries per block of the numpy search: keeps a block's temporaries in cache
@@ -388,6 +411,9 @@ class PSOM:
         x2, single = self._as_batch(x, self.d, "x", allow_nan=True)
         if not np.all(np.isfinite(x2)):
             raise ValueError("x must be finite: learning needs complete samples")
+        if isinstance(epsilon, (bool, np.bool_, str, bytes)) or np.ndim(epsilon) != 0 or \
+                np.asarray(epsilon).dtype.kind not in "iuf":
+            raise TypeError(f"epsilon must be a number, got {type(epsilon).__name__}")
         epsilon = float(epsilon)
         if not 0 < epsilon <= 1:
             raise ValueError(f"epsilon must lie in (0, 1], got {epsilon}")
@@ -493,6 +519,10 @@ class LocalPSOM(PSOM):
         k = self.window
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 2:
             raise ValueError(f"window must be an integer >= 2, got {k!r}")
+        ms = self.max_shifts
+        if isinstance(ms, bool) or not isinstance(ms, (int, np.integer)) or ms < 0:
+            raise ValueError(f"max_shifts must be a non-negative integer, got {ms!r}")
+        self.max_shifts = int(ms)
         if k > min(self.shape):
             raise ValueError(f"window={k} exceeds the grid's {min(self.shape)} nodes on its smallest axis")
         self.window = int(k)
@@ -569,6 +599,19 @@ class LocalPSOM(PSOM):
 
     __call__ = manifold
 
+    def basis(self, s):
+        """The local basis: ``H_a(s)`` of the window around ``s``, zero elsewhere; (N,) or (B, N).
+
+        ``basis(s) @ weights.reshape(N, d)`` is :meth:`manifold`, and
+        :meth:`learn` moves only the window's nodes.
+        """
+        s2, single = self._as_batch(s, self.m, "s")
+        start = self._window_start(s2)
+        Hs, _ = self._local(s2, start, derivative=False)
+        H = np.zeros((s2.shape[0], self._W.shape[0]))
+        np.put_along_axis(H, (start @ self._strides)[:, None] + self._win_offsets[None, :], Hs, axis=1)
+        return H[0] if single else H
+
     def jacobian(self, s):
         """The Jacobian of the local manifold around ``s``, (d, m) or (B, d, m)."""
         s2, single = self._as_batch(s, self.m, "s")
@@ -599,6 +642,16 @@ def _validate_weights(weights, axes):
     if not np.all(np.isfinite(W)):
         raise ValueError("weights holds non-finite values")
     return W.copy()
+
+
+def _non_negative(v, name):
+    """``v`` as a finite float >= 0, or TypeError/ValueError naming ``name``."""
+    if isinstance(v, (bool, np.bool_, str, bytes)) or np.ndim(v) != 0 or np.asarray(v).dtype.kind not in "iuf":
+        raise TypeError(f"{name} must be a number, got {type(v).__name__}")
+    v = float(v)
+    if not np.isfinite(v) or v < 0:
+        raise ValueError(f"{name} must be finite and >= 0, got {v}")
+    return v
 
 
 def _validate_margin(margin):

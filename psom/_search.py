@@ -32,7 +32,9 @@ class CompletionResult:
         The iteration met its tolerance (a local minimum was reached) before
         ``max_iter``.
     outside : () or (B,) bool
-        ``s*`` left the node range on some axis (extrapolation: be suspicious).
+        ``s*`` left the node range on some axis (extrapolation: be suspicious),
+        or, with a search box no wider than the node range (``margin=0``),
+        is held on its border while the cost still pulls outwards.
     n_iter : () or (B,) int
         Levenberg-Marquardt iterations spent, summed over all trials.
     n_trials : () or (B,) int
@@ -83,10 +85,15 @@ class Schedule:
             Linear ramp ``1 - t/steps`` or halving per iteration (then 0 at
             ``steps``).
         """
-        primary = np.asarray(primary, dtype=float)
-        auxiliary = np.asarray(auxiliary, dtype=float)
+        primary = _weights_array(primary, "primary")
+        auxiliary = _weights_array(auxiliary, "auxiliary")
         if primary.shape != auxiliary.shape or primary.ndim != 1:
             raise ValueError(f"primary and auxiliary must be 1-D of one length, got {primary.shape} and {auxiliary.shape}")
+        for name, v in (("primary", primary), ("auxiliary", auxiliary)):
+            if not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise ValueError(f"{name} must hold finite weights p >= 0")
+        if not np.any(primary > 0):
+            raise ValueError("primary must have a positive component: the auxiliary weights decay to zero")
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
             raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
         t = np.arange(steps + 1)
@@ -101,7 +108,7 @@ class Schedule:
 
     def validated(self, d):
         """The table as a (T, d) float array, checked against dimension ``d``."""
-        table = np.asarray(self.table, dtype=float)
+        table = _weights_array(self.table, "Schedule table")
         if table.ndim != 2 or table.shape[1] != d or table.shape[0] < 1:
             raise ValueError(f"Schedule table must have shape (T, {d}), got {table.shape}")
         if not np.all(np.isfinite(table)) or np.any(table < 0):
@@ -112,6 +119,17 @@ class Schedule:
 
     def __repr__(self):
         return f"Schedule(table shape {np.shape(self.table)})"
+
+
+def _weights_array(v, name):
+    """``v`` as a float array, or TypeError naming ``name``."""
+    try:
+        raw = np.asarray(v)
+        if np.iscomplexobj(raw):
+            raise TypeError
+        return np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of real weights") from None
 
 
 def solve_spd(A, b, damping=None):

@@ -35,7 +35,7 @@ class SOM:
         Neighbourhood width in node units at the first and last epoch;
         ``sigma`` defaults to half the largest grid size.
     init : {"pca", "random"}
-    random_state : int or None
+    random_state : int, numpy Generator or None
 
     Attributes
     ----------
@@ -70,10 +70,21 @@ class SOM:
             raise ValueError(f"n_epochs must be a positive integer, got {self.n_epochs!r}")
         grid = np.stack(np.unravel_index(np.arange(int(np.prod(shape))), shape), axis=-1).astype(float)
         d2_grid = ((grid[:, None, :] - grid[None, :, :]) ** 2).sum(-1)
+        for name in ("sigma", "sigma_end"):
+            v = getattr(self, name)
+            if v is None and name == "sigma":
+                continue
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise TypeError(f"{name} must be a number, got {type(v).__name__}")
         s0 = float(self.sigma) if self.sigma is not None else max(shape) / 2.0
         s1 = float(self.sigma_end)
-        if not (s0 > 0 and s1 > 0):
-            raise ValueError(f"sigma and sigma_end must be > 0, got {s0} and {s1}")
+        if not (s0 > 0 and s1 > 0 and np.isfinite(s0) and np.isfinite(s1)):
+            raise ValueError(f"sigma and sigma_end must be finite and > 0, got {s0} and {s1}")
+        rs = self.random_state
+        generator = (np.random.Generator, np.random.BitGenerator, np.random.SeedSequence)
+        if rs is not None and not isinstance(rs, generator) and (
+                isinstance(rs, (bool, np.bool_)) or not isinstance(rs, (int, np.integer)) or rs < 0):
+            raise ValueError(f"random_state must be None, a non-negative integer or a numpy Generator, got {rs!r}")
         best = None
         for W in self._initials(X, shape, grid):
             W = self._train(X, W, d2_grid, s0, s1)
@@ -169,6 +180,9 @@ class SOM:
         from ._psom import PSOM
 
         self._check_fitted()
+        if min(self.weights_.shape[:-1]) < 2:
+            raise ValueError(f"to_psom needs at least 2 nodes on every grid axis, this SOM's shape is "
+                             f"{self.weights_.shape[:-1]}")
         W = self.weights_ if X is None else self.order(X)
         if axes is None:
             axes = [np.arange(n, dtype=float) for n in W.shape[:-1]]
@@ -189,11 +203,14 @@ class SOM:
     @staticmethod
     def _check_X(X, d=None):
         try:
-            X = np.asarray(X, dtype=float)
+            raw = np.asarray(X)
+            X = None if np.iscomplexobj(raw) else np.asarray(raw, dtype=float)
         except (TypeError, ValueError):
             raise TypeError("X must be an array of numbers") from None
-        if X.ndim != 2 or X.shape[0] < 1:
-            raise ValueError(f"X must have shape (n, d), got {X.shape}")
+        if X is None:
+            raise TypeError("X must be real numbers, got complex values")
+        if X.ndim != 2 or X.shape[0] < 1 or X.shape[1] < 1:
+            raise ValueError(f"X must have shape (n, d) with n, d >= 1, got {X.shape}")
         if d is not None and X.shape[1] != d:
             raise ValueError(f"X must have {d} columns like the fitted map, got {X.shape[1]}")
         if not np.all(np.isfinite(X)):

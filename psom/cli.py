@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._cli import UsageError, build_parser, run_main
+from ._cli import OneLineParser, UsageError, build_parser, run_main
 
 __all__ = ["main", "UsageError"]
 
@@ -17,7 +17,7 @@ COMMANDS = {
 
 
 def main(argv=None):
-    return run_main(build_parser("psom", "Parameterized Self-Organizing Maps", COMMANDS), argv)
+    return run_main(build_parser("psom", "Parameterized Self-Organizing Maps", COMMANDS, OneLineParser), argv)
 
 
 if __name__ == "__main__":

@@ -10,10 +10,9 @@ angles.  Lengths in metres, angles in degrees (``c8`` in rad^2).
 from __future__ import annotations
 
 import json
-import os
 import sys
 
-from .._cli import UsageError, finite_json
+from .._cli import UsageError, check_figure, finite_json
 from . import arm
 
 MODE_CHOICES = arm.MODES + ("all",)
@@ -33,6 +32,7 @@ def add_arguments(parser):
     parser.add_argument("--no-baseline", action="store_true", help="skip the damped-least-squares baseline")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--figure", metavar="PNG", help="write a stroboscopic figure of every run to PNG")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --figure file")
 
 
 def _choice(value, choices, name):
@@ -64,11 +64,7 @@ def _parse(args):
         raise UsageError(f"--angle {angle:g} lies outside theta{joint}'s range [{lo:g}, {hi:g}] deg")
     figure = args.figure
     if figure is not None:
-        if not figure.lower().endswith(".png"):
-            raise UsageError(f"--figure must name a .png file, got {figure!r}")
-        folder = os.path.dirname(os.path.abspath(figure))
-        if not os.path.isdir(folder):
-            raise UsageError(f"--figure: folder {folder} does not exist")
+        check_figure(figure, args.force)
     if mode == "lazy" and schedule == "decay":  # lazy mode has no soft goal to schedule
         print(f"psom arm: note: lazy mode has no soft goal, --schedule {schedule} does not apply (schedule: none)",
               file=sys.stderr)

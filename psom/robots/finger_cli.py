@@ -1,6 +1,6 @@
 """``psom finger``: inverse kinematics of the hydraulic robot finger from n^3 samples.
 
-    psom finger [--n N] [--nodes equidistant|chebyshev] [--local K] [--test grid|random] [--json] [--figure PNG]
+    psom finger [--n N] [--nodes equidistant|chebyshev] [--local K] [--test grid|random] [--json] [--figure PNG [--force]]
     psom finger --compare [--test grid|random] [--max-n N] [--json]
 
 The first form builds one PSOM (or Local PSOM) from the n x n x n training set
@@ -11,18 +11,18 @@ PSOMs, MLPs, RBF) for n = 3 ... max-n, the table behind Walter's Fig. 8.3.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 
-from .._cli import UsageError, check_seed, finite_json
+from .._cli import UsageError, check_figure, check_seed, finite_json
 
+# the issue's tables run n = 3 ... 10; 2 (multilinear) and up to 15 are allowed as well
 N_RANGE = (2, 15)
 MAX_N_RANGE = (3, 12)
 
 
 def add_arguments(parser):
-    parser.add_argument("--n", type=int, default=None, help="nodes per joint of the training grid (default 3)")
+    parser.add_argument("--n", type=int, default=None, help="nodes per joint of the training grid, 2..15 (default 3)")
     parser.add_argument("--nodes", choices=("equidistant", "chebyshev"), default=None,
                         help="node placement in joint space (default equidistant)")
     parser.add_argument("--local", type=int, default=None, metavar="K",
@@ -35,9 +35,10 @@ def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--figure", metavar="PNG", default=None,
                         help="write the back-transformed test set in theta, c and r (Fig. 7c-e)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --figure file")
     parser.add_argument("--compare", action="store_true",
                         help="the whole table: every method for n = 3 ... --max-n (takes minutes: MLP training)")
-    parser.add_argument("--max-n", type=int, default=10, help="with --compare: the largest n (default 10)")
+    parser.add_argument("--max-n", type=int, default=10, help="with --compare: the largest n, 3..12 (default 10)")
     parser.add_argument("--mlp-iter", type=int, default=5000,
                         help="with --compare: L-BFGS iteration cap per MLP and seed (default 5000)")
     parser.add_argument("--quiet", action="store_true",
@@ -61,11 +62,7 @@ def _check(args):
         if args.local is not None and not 2 <= args.local <= args.n:
             raise UsageError(f"--local must lie in 2..n (n={args.n}), got {args.local}")
         if args.figure is not None:
-            if not args.figure.lower().endswith(".png"):
-                raise UsageError(f"--figure must name a .png file, got {args.figure!r}")
-            parent = os.path.dirname(os.path.abspath(args.figure))
-            if not os.path.isdir(parent):
-                raise UsageError(f"--figure: no such directory {parent!r}")
+            check_figure(args.figure, args.force)
     check_seed(args.seed)
     if not 1 <= args.points <= 100_000:
         raise UsageError(f"--points must lie in 1..100000, got {args.points}")

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._io import atomic_file
+
 __all__ = ["plot_training_set", "plot_backtransform", "plot_error_vs_knots"]
 
 
@@ -62,7 +64,8 @@ def _save(fig, path, dpi=90, colors=64):
     fig.savefig(buf, dpi=dpi, format="png")
     _pyplot().close(fig)
     buf.seek(0)
-    Image.open(buf).convert("RGB").quantize(colors=colors).save(path, optimize=True)
+    with atomic_file(path) as f:  # a figure half written is never left at ``path``
+        Image.open(buf).convert("RGB").quantize(colors=colors).save(f, format="png", optimize=True)
 
 
 def plot_training_set(weights, path, nodes="equidistant"):

@@ -42,6 +42,17 @@ def test_table_and_figure(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_existing_figure_needs_force(tmp_path, capsys):
+    png = tmp_path / "arm.png"
+    png.write_bytes(b"mine")
+    argv = ["arm", "--mode", "lazy", "--points", "8", "--no-baseline", "--figure", str(png)]
+    assert main(argv) == 2
+    assert "exists (use --force" in capsys.readouterr().err and png.read_bytes() == b"mine"
+    assert main(argv + ["--force"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["arm.png"]  # no temporary file left beside it
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--mode", "sideways"], "--mode must be one of"),
     (["--schedule", "sometimes"], "--schedule must be one of"),

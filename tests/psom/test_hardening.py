@@ -1,0 +1,244 @@
+"""Regression tests of the review: bad input named in one line, edge cases of the search, persistence."""
+
+import numpy as np
+import pytest
+
+import psom
+from psom.cli import main
+
+
+def _map(S):
+    return np.c_[S, np.cos(S[:, 0]) * (1 + S[:, 1]), np.sin(S[:, 0]) * (1 + S[:, 1])]
+
+
+AX = [np.linspace(0, 1, 4), np.linspace(0, 1, 3)]
+
+
+@pytest.fixture
+def net():
+    return psom.PSOM.from_function(AX, _map)
+
+
+# -- the search --------------------------------------------------------------
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_outside_flag_with_zero_margin(net, engine):
+    """With margin 0 s* cannot leave the node range: a query beyond it is still flagged, s* held to the box."""
+    net.engine = engine
+    beyond = _map(np.array([[1.3, 0.5], [0.5, -0.2], [0.5, 0.5]]))
+    res = net.complete(beyond, [0, 0, 1, 1], margin=0)
+    np.testing.assert_array_equal(res.outside, [True, True, False])
+    assert res.s[0, 0] == 1.0 and res.s[1, 1] == 0.0
+    # points on the manifold, at the nodes and on the border, are inside
+    pts = psom.grid_points(AX).reshape(-1, 2)
+    border = np.r_[pts, np.c_[np.linspace(0, 1, 7), np.ones(7)], np.c_[np.zeros(7), np.linspace(0, 1, 7)]]
+    for p in ([0, 0, 1, 1], [1, 1, 1, 1]):
+        res = net.complete(net.manifold(border), p, margin=0)
+        assert not res.outside.any()
+        np.testing.assert_allclose(res.s, border, atol=1e-8)
+
+
+def test_local_psom_outside_flag_with_zero_margin():
+    loc = psom.LocalPSOM.from_function(AX, _map, window=2)
+    res = loc.complete(_map(np.array([[1.3, 0.5], [0.5, 0.5]])), [0, 0, 1, 1], margin=0)
+    np.testing.assert_array_equal(res.outside, [True, False])
+
+
+@pytest.mark.parametrize("name, value, error", [
+    ("tol", "a", TypeError), ("tol", -1.0, ValueError), ("tol", np.nan, ValueError),
+    ("ftol", "a", TypeError), ("ftol", -1e-3, ValueError),
+    ("restart_cost", "a", TypeError), ("restart_cost", -1.0, ValueError), ("restart_cost", np.inf, ValueError),
+])
+def test_search_options_are_checked(net, name, value, error):
+    with pytest.raises(error, match=name):
+        net.complete([0.5, 0.5, np.nan, np.nan], [1, 1, 0, 0], **{name: value})
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_schedule_cost_is_under_the_final_weights_when_iterations_end_early(net, engine):
+    net.engine = engine
+    x = _map(np.array([[0.3, 0.6]]))[0]
+    sch = psom.Schedule.decay([0, 0, 1, 1], [1, 1, 0, 0], steps=20)
+    res = net.complete(np.r_[0.9, 0.1, x[2:]], sch, max_iter=5)
+    assert res.cost == pytest.approx(((res.x - x)[2:] ** 2).sum(), rel=1e-12)
+
+
+# -- construction --------------------------------------------------------------
+
+def test_complex_axes_are_a_type_error():
+    with pytest.raises(TypeError, match=r"axes\[0\] must be real"):
+        psom.PSOM([np.linspace(0, 1, 4) + 1j, AX[1]], np.zeros((4, 3, 2)))
+
+
+def test_from_function_names_func():
+    with pytest.raises(TypeError, match="func must be a callable"):
+        psom.PSOM.from_function(AX, 3)
+    with pytest.raises(TypeError, match="func's return value"):
+        psom.PSOM.from_function(AX, lambda S: np.full(S.shape, "a"))
+    with pytest.raises(ValueError, match="func returned non-finite values at 1 node"):
+        psom.PSOM.from_function(AX, lambda S: np.where(np.all(S == 1.0, axis=1, keepdims=True), np.nan, S))
+
+
+def test_local_psom_max_shifts_is_checked():
+    # max_shifts=-1 ran no search at all and returned the start node with cost 0
+    for bad in (-1, "a", 1.5):
+        with pytest.raises(ValueError, match="max_shifts"):
+            psom.LocalPSOM.from_function(AX, _map, window=2, max_shifts=bad)
+
+
+def test_node_helpers_name_lo_hi_and_refuse_coinciding_nodes():
+    with pytest.raises(TypeError, match="lo must be a number"):
+        psom.chebyshev_nodes(3, "a", 1.0)
+    with pytest.raises(TypeError, match="hi must be a number"):
+        psom.equidistant_nodes(3, 0.0, None)
+    hi = np.nextafter(1.0, 2.0)  # one ulp above lo: no room for 10 distinct nodes
+    with pytest.raises(ValueError, match="too close"):
+        psom.equidistant_nodes(10, 1.0, hi)
+    with pytest.raises(ValueError, match="too close"):
+        psom.chebyshev_nodes(10, 1.0, hi)
+
+
+def test_barycentric_weights_refuse_repeated_nodes():
+    with pytest.raises(ValueError, match="distinct"):
+        psom.barycentric_weights([0.0, 0.0, 1.0])
+
+
+# -- learning --------------------------------------------------------------------
+
+def test_learn_names_epsilon():
+    net = psom.PSOM.from_function(AX, _map)
+    with pytest.raises(TypeError, match="epsilon"):
+        net.learn(_map(np.array([[0.5, 0.5]])), epsilon="a")
+
+
+def test_local_psom_basis_is_its_manifold_and_learning_stays_in_the_window():
+    axes = [np.linspace(0, 1, 6)] * 2
+    loc = psom.LocalPSOM.from_function(axes, _map, window=3)
+    S = np.random.default_rng(0).uniform(0, 1, (30, 2))
+    H = loc.basis(S)
+    assert H.shape == (30, 36) and loc.basis(S[0]).shape == (36,)
+    np.testing.assert_allclose(H @ loc.weights.reshape(36, -1), loc.manifold(S), atol=1e-13)
+    assert np.all((H != 0).sum(axis=1) == 9)
+    before = loc.weights.copy()
+    sample = _map(np.array([[0.1, 0.1]])) + 0.05
+    loc.learn(sample, epsilon=0.5)
+    changed = np.any(loc.weights != before, axis=-1)
+    assert changed[:3, :3].any() and not changed[3:, :].any() and not changed[:, 3:].any()
+
+
+# -- persistence -------------------------------------------------------------------
+
+def _npz(path, **kw):
+    base = dict(format=np.array("psom-npz-1"), kind=np.array("PSOM"), weights=np.zeros((3, 2)),
+                margin=np.array(0.1), axis_0=np.arange(3.0))
+    base.update(kw)
+    np.savez(path, **{k: v for k, v in base.items() if v is not None})
+    return path
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(kind=None), "lacks kind"),
+    (dict(weights=None), "lacks weights"),
+    (dict(axis_2=np.arange(3.0)), "lacks axis_1"),
+    (dict(margin=np.array([0.1, 0.2])), "margin must be a single number"),
+    (dict(kind=np.array("LocalPSOM")), "lacks window"),
+    (dict(kind=np.array("LocalPSOM"), window=np.array(2.5)), "window must be a single integer"),
+])
+def test_load_refuses_wrong_layouts_with_value_error(tmp_path, kw, match):
+    path = _npz(tmp_path / "bad.npz", **kw)
+    with pytest.raises(ValueError, match=match):
+        psom.load(path)
+
+
+def test_load_and_save_bad_paths(tmp_path, net):
+    np.save(tmp_path / "a.npy", np.zeros(3))
+    with pytest.raises(ValueError, match="not a .npz archive"):
+        psom.load(tmp_path / "a.npy")
+    with pytest.raises(TypeError, match="path must be a str"):
+        psom.load(None)
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        psom.load(tmp_path / "missing.npz")
+    with pytest.raises(ValueError, match="no such directory"):
+        net.save(tmp_path / "nope" / "net.npz")
+    (tmp_path / "dir.npz").mkdir()
+    with pytest.raises(ValueError, match="is a directory"):
+        net.save(tmp_path / "dir.npz")
+    with pytest.raises(TypeError, match="net must be a PSOM"):
+        psom.save("not a network", tmp_path / "x.npz")
+
+
+def test_local_psom_round_trip_keeps_max_shifts(tmp_path):
+    loc = psom.LocalPSOM.from_function([np.linspace(0, 1, 5)] * 2, _map, window=3, max_shifts=2)
+    loc.save(tmp_path / "l.npz")
+    back = psom.load(tmp_path / "l.npz")
+    assert (back.window, back.max_shifts) == (3, 2)
+
+
+# -- Schedule and SOM ----------------------------------------------------------------
+
+def test_schedule_arguments_are_named():
+    with pytest.raises(TypeError, match="Schedule table"):
+        psom.Schedule("abc").validated(3)
+    with pytest.raises(TypeError, match="primary"):
+        psom.Schedule.decay("ab", [0, 1])
+    with pytest.raises(ValueError, match="auxiliary must hold finite weights"):
+        psom.Schedule.decay([1, 0], [0, -1])
+    with pytest.raises(ValueError, match="primary must have a positive component"):
+        psom.Schedule.decay([0, 0], [0, 1])
+
+
+@pytest.mark.parametrize("kwargs, X, error, match", [
+    (dict(sigma="a"), None, TypeError, "sigma must be a number"),
+    (dict(sigma_end=np.inf), None, ValueError, "finite"),
+    (dict(init="random", random_state="a"), None, ValueError, "random_state"),
+    ({}, np.zeros((9, 0)), ValueError, "X must have shape"),
+    ({}, np.ones((9, 2)) + 1j, TypeError, "X must be real"),
+])
+def test_som_rejects(kwargs, X, error, match):
+    X = np.random.default_rng(0).uniform(0, 1, (9, 2)) if X is None else X
+    with pytest.raises(error, match=match):
+        psom.SOM((3, 3), **kwargs).fit(X)
+
+
+def test_som_to_psom_needs_two_nodes_per_axis():
+    som = psom.SOM((1, 4)).fit(np.random.default_rng(0).uniform(0, 1, (4, 2)))
+    with pytest.raises(ValueError, match="to_psom needs at least 2 nodes"):
+        som.to_psom()
+
+
+# -- the CLIs ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv", [
+    ["finger", "--n", "1"],
+    ["finger", "--n", "16"],
+    ["finger", "--compare", "--max-n", "13"],
+    ["finger", "--figure", "{dir}"],
+    ["finger", "--figure", "{file}/f.png"],
+    ["arm", "--figure", "{dir}"],
+    ["arm", "--figure", "{file}/f.png"],
+])
+def test_cli_bad_values_one_line_exit_2(tmp_path, capsys, monkeypatch, argv):
+    from psom.robots import arm, finger_eval
+
+    def no_work(*args, **kwargs):  # each of these is refused before any work is done
+        pytest.fail("the command ran instead of refusing its arguments")
+
+    for mod, name in ((finger_eval, "evaluate_psom"), (finger_eval, "compare"), (arm, "experiment")):
+        monkeypatch.setattr(mod, name, no_work)
+    (tmp_path / "d.png").mkdir()
+    (tmp_path / "f.txt").write_text("x")
+    argv = [a.format(dir=tmp_path / "d.png", file=tmp_path / "f.txt") for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"psom {argv[0]}: error:") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv", [
+    ["finger", "--nodes", "uniform"], ["finger", "--n", "three"], ["finger", "--bogus"], ["arm", "--mode"], [],
+])
+def test_argparse_errors_are_one_line(capsys, argv):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and err.count("\n") == 1 and "Traceback" not in err
