@@ -12,7 +12,10 @@ PSOMs), and the result is compared with the ground truth of the renderer:
   (the paper's measure), over every tip of every posture;
 * ``detection_mean_px``: the detector's pixel error on visible tips;
 * ``visible_fraction``: tips visible in both views, of all tips;
-* ``frames_per_second``: detect + stereo + PSOM, rendering excluded.
+* ``frames_per_second``: detect + stereo + PSOM, rendering excluded, after
+  one untimed warm-up pass over the first batch (the first call traces the
+  detector's graphs and loads the compiled PSOM search: seconds, which
+  would otherwise dominate a small ``n``).
 
 Postures with hidden fingertips are not dropped: their visible tips count
 above, and ``with_hidden`` reports them apart (how many, and the error of the
@@ -205,6 +208,8 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
                                       confidence=np.stack([l[key] for l in labels]).astype(float),
                                       hand=np.ones(len(labels), bool))
                            for v, key in (("left", "visible"), ("right", "visible_right")))
+        if s == 0:  # warm-up, untimed: the first call traces the detector's graphs and loads compiled code
+            pipe.process(np.arange(s, s + len(a)), lefts, rights, detections=dets, warm=False, right_detections=right)
         t0 = time.perf_counter()
         res = pipe.process(np.arange(s, s + len(a)), lefts, rights, detections=dets, warm=False,
                            right_detections=right)

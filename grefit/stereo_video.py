@@ -188,7 +188,13 @@ class StereoReader:
                     return
                 if any(ended):
                     which = "left" if ended[0] else "right"
-                    self._q.put(VideoError(f"left and right videos differ in length: the {which} one ended after {i} frames"))
+                    if 0 < self.n_frames and i < self.n_frames:  # shorter than its container says: damaged
+                        name = os.path.basename(self.paths[ended.index(True)])
+                        self._q.put(VideoError(f"{name} ({which} view) is truncated: it ended after {i} of the "
+                                               f"{self.n_frames} frames it announces"))
+                    else:
+                        self._q.put(VideoError(
+                            f"left and right videos differ in length: the {which} one ended after {i} frames"))
                     return
                 if i >= self.start:
                     if self.side_by_side:

@@ -27,17 +27,26 @@ class VideoSink:
         Frame rate.
     size : (int, int)
         ``(width, height)`` of every frame.
+    pad : bool
+        mp4v holds only even frame sizes (OpenCV's FFmpeg writer would
+        silently cut an odd width or height down by a pixel).  With ``pad``,
+        frames of an odd ``size`` are padded by one repeated last column /
+        row; without it, an odd ``size`` raises ValueError.
 
     Use as a context manager: on an exception the partial file is removed
     and ``path`` is left untouched.
     """
 
-    def __init__(self, path, fps, size):
+    def __init__(self, path, fps, size, pad=False):
         self.path = Path(path)
         self.size = (int(size[0]), int(size[1]))
+        self.file_size = tuple(v + v % 2 for v in self.size)  # (width, height) in the file
+        if self.file_size != self.size and not pad:
+            raise ValueError(f"mp4v video needs an even frame width and height, got {self.size[0]}x{self.size[1]}")
         fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
         os.close(fd)
-        self._writer = cv2.VideoWriter(self._tmp, cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), self.size)
+        self._writer = cv2.VideoWriter(self._tmp, cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), float(fps),
+                                       self.file_size)
         if not self._writer.isOpened():
             os.unlink(self._tmp)
             raise OSError(f"cannot open an mp4v video writer for {self.path}")
@@ -48,7 +57,11 @@ class VideoSink:
         rgb = np.asarray(rgb)
         if rgb.shape != (self.size[1], self.size[0], 3) or rgb.dtype != np.uint8:
             raise ValueError(f"frame must be ({self.size[1]}, {self.size[0]}, 3) uint8, got {rgb.shape} {rgb.dtype}")
-        self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+        if self.file_size != self.size:
+            dw, dh = self.file_size[0] - self.size[0], self.file_size[1] - self.size[1]
+            bgr = cv2.copyMakeBorder(bgr, 0, dh, 0, dw, cv2.BORDER_REPLICATE)
+        self._writer.write(bgr)
         self.n_frames += 1
 
     def close(self):

@@ -36,6 +36,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from grefit.cli import bounded_omp_spin  # noqa: E402  (torch's OpenMP spin limit, as `grefit process` sets it)
+
+bounded_omp_spin()
+
 
 def make_clip(folder, frames, seed, fresh):
     from grefit.commands import synth as synth_cmd

@@ -24,6 +24,28 @@ def load_rig(path=None):
         raise UsageError(f"rig: {e}") from None
 
 
+def check_stereo_rig(rig, path=None):
+    """UsageError unless the stereo stage can use ``rig``: its right camera must lie to the right of the left one.
+
+    (After rectification the right camera's centre must be on the left camera's
+    ``+x`` side: ``T`` of ``X_right = R X_left + T`` points along ``-x``.)  A
+    rig with the cameras swapped, or one above the other, is refused here with
+    one line rather than deep in :class:`grefit.stereo.TipStereo`.
+    """
+    from ..rig import DEFAULT_RIG_PATH
+    from ..stereo import TipStereo
+
+    try:
+        TipStereo(rig, fallback_half=None)
+    except ValueError as e:
+        t = ", ".join(f"{v:g}" for v in rig.T)
+        c = rig.camera_center("right")
+        hint = "are the two cameras swapped?" if abs(c[0]) >= abs(c[1]) else "the cameras must sit side by side"
+        raise UsageError(f"rig: {path or DEFAULT_RIG_PATH}: {e}; T = [{t}] m (X_right = R X_left + T): "
+                         f"{hint}") from None
+    return rig
+
+
 def load_palm_pose(path=None):
     """The palm pose at ``path`` (default ``data/palm_pose.json``); bad files raise UsageError."""
     from ..rig import DEFAULT_PALM_POSE_PATH, PalmPose

@@ -27,8 +27,11 @@ def _load(cls, path, what):
         return cls.load(path)
     except FileNotFoundError as e:
         raise UsageError(str(e)) from None
-    except (OSError, ValueError, KeyError, RuntimeError) as e:
-        raise UsageError(f"--{what}: cannot read weights from {path}: {e}") from None
+    except (OSError, ValueError, KeyError, RuntimeError, EOFError) as e:
+        # torch.load says little about a file that is not its own ("KeyError: 174812789"): name the kind too
+        detail = str(e).strip().splitlines()[-1] if str(e).strip() else "empty or cut short"
+        raise UsageError(f"--{what}: cannot read {what.upper()} weights from {path} "
+                         f"({type(e).__name__}: {detail})") from None
 
 
 def run(args):

@@ -87,7 +87,7 @@ def _rig_key(rig, palm):
 def prepare(args):
     """Check every input before anything is written; return the pieces of the run."""
     from ..stereo_video import VideoError
-    from ._inputs import load_palm_pose, load_rig
+    from ._inputs import check_stereo_rig, load_palm_pose, load_rig
 
     if args.batch < 1:
         raise UsageError(f"--batch must be positive, got {args.batch}")
@@ -100,6 +100,8 @@ def prepare(args):
     if not args.side_by_side and not args.right and not args.mono:
         raise UsageError("need LEFT.mp4 RIGHT.mp4 (or one file with --side-by-side, or --mono for the left view alone)")
     rig = load_rig(args.rig)
+    if not args.mono:
+        check_stereo_rig(rig, args.rig)
     palm = load_palm_pose(args.palm)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -253,7 +255,8 @@ def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=
         it = tqdm(it, total=len(rows["frames"]), desc="render", unit="frame", mininterval=0.5)
     n = 0
     tips_px = rig.project(rows["tips_cam"].reshape(-1, 3), "left").reshape(-1, 5, 2)
-    with VideoSink(path, fps if fps > 0 else 30.0, (2 * w, h)) as sink:
+    fps = fps if 0 < fps <= 1000 else 30.0  # a container's odd rate (0, or 90000 time-base ticks): mp4v refuses it
+    with VideoSink(path, fps, (2 * w, h), pad=True) as sink:  # an odd height is padded by a row
         for i, (frame, angles, found, fr) in enumerate(it):
             view = renderer.render(angles, rig, "left", palm).rgb
             left = np.ascontiguousarray(frame)

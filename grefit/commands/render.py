@@ -42,8 +42,8 @@ def run(args):
     from ..video import VideoSink
     from ._inputs import check_writable, load_angles_csv, load_palm_pose, load_rig
 
-    if not (args.fps > 0):
-        raise UsageError(f"--fps must be positive, got {args.fps:g}")
+    if not (0 < args.fps <= 1000):
+        raise UsageError(f"--fps must lie in (0, 1000], got {args.fps:g}")
     out = Path(args.out)
     if out.suffix.lower() != ".mp4":
         raise UsageError(f"--out must end in .mp4, got {out.name!r}")
@@ -57,12 +57,16 @@ def run(args):
     except RenderError as e:
         raise UsageError(str(e)) from None
     n = len(angles)
-    with VideoSink(out, args.fps, rig.image_size) as sink:
-        for i, a in enumerate(tqdm(angles, desc="render", unit="frame", mininterval=0.5)):
-            if args.view == "orbit":
-                img = renderer.render_camera(a, rig.K1, orbit_pose(palm, renderer.hand, i / n), rig.image_size, D=rig.D1).rgb
-            else:
-                img = renderer.render(a, rig, args.view, palm).rgb
-            sink.write(img)
+    try:  # an odd image size is padded by a pixel (mp4v holds even sizes only); the sink drops a partial file
+        with VideoSink(out, args.fps, rig.image_size, pad=True) as sink:
+            for i, a in enumerate(tqdm(angles, desc="render", unit="frame", mininterval=0.5)):
+                if args.view == "orbit":
+                    img = renderer.render_camera(a, rig.K1, orbit_pose(palm, renderer.hand, i / n), rig.image_size,
+                                                 D=rig.D1).rgb
+                else:
+                    img = renderer.render(a, rig, args.view, palm).rgb
+                sink.write(img)
+    except OSError as e:
+        raise UsageError(f"cannot write the video: {e}") from None
     print(f"wrote {n} frames to {out}")
     return 0

@@ -24,7 +24,8 @@ OUTPUTS = ("left.mp4", "right.mp4", "rig.yaml", "labels.json")
 
 def add_arguments(p):
     p.add_argument("out_dir", metavar="OUT_DIR", help="output folder (created if missing)")
-    p.add_argument("--frames", type=int, default=None, metavar="N", help="number of frames (default 60; not with --postures)")
+    p.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="number of frames (default 60; with --postures, one frame per posture)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--rig", metavar="RIG.yaml", help="stereo rig, OpenCV FileStorage YAML (default data/rig.yaml)")
     p.add_argument("--postures", metavar="POSTURES.json",
@@ -42,9 +43,11 @@ def _postures(args):
     from ._inputs import load_postures_json
 
     if args.postures:
-        if args.frames is not None:
-            raise UsageError("give either --frames or --postures (one frame per posture), not both")
-        return load_postures_json(args.postures)
+        angles = load_postures_json(args.postures)
+        if args.frames is not None and args.frames != len(angles):  # the file decides: one frame per posture
+            raise UsageError(f"--frames {args.frames} does not match the {len(angles)} posture(s) of {args.postures} "
+                             "(one frame per posture; leave --frames out)")
+        return angles
     n = 60 if args.frames is None else args.frames
     if n <= 0:
         raise UsageError(f"--frames must be positive, got {n}")
@@ -70,6 +73,9 @@ def run(args):
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a folder")
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
+    if rig.width % 2 or rig.height % 2:  # OpenCV's mp4v writer would cut the frames to another size than the rig's
+        raise UsageError(f"rig: {args.rig or 'data/rig.yaml'}: the image size is {rig.width}x{rig.height}, but mp4v "
+                         f"video holds only even widths and heights")
     angles = _postures(args)
     check_writable([out / name for name in OUTPUTS], args.force)
     make_out_dir(out)

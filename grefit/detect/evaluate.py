@@ -14,7 +14,8 @@ Per detector:
 * ``false_tip_rate``: hidden or out-of-image tips it reports as visible;
 * ``hand_accuracy``: hand / no-hand decisions that are right;
 * ``ms_per_frame``: wall time of ``detect`` on one frame (batch 1, median of
-  the frames), and ``ms_per_frame_batch16`` in batches of 16.
+  the frames, at least :data:`MIN_TIMED_CALLS` calls after a warm-up), and
+  ``ms_per_frame_batch16`` in batches of 16.
 """
 
 from __future__ import annotations
@@ -68,12 +69,25 @@ def heldout_set(n, seed=EVAL_SEED, trans_m=0.02, rot_deg=15.0, p_no_hand=0.05, p
     return images, tips, visible, hand
 
 
+#: least number of timed ``detect`` calls (a small set is gone over again: its median is then not one call's time)
+MIN_TIMED_CALLS = 10
+
+
 def _time_detect(detector, images, batch):
-    """Median milliseconds per frame of ``detect`` over the frames, in batches of ``batch``."""
-    detector.detect(images[:batch])  # warm-up (allocations, primitive caches)
-    detector.detect(images[:batch])
+    """Median milliseconds per frame of ``detect`` over the frames, in batches of ``batch``.
+
+    After three warm-up calls (the first traces the networks' graphs, the
+    next ones let torch's executor specialise them: together seconds), at
+    least :data:`MIN_TIMED_CALLS` calls are timed, going over a small set
+    more than once.
+    """
+    for _ in range(3):  # warm-up (graph tracing and specialisation, allocations, primitive caches)
+        detector.detect(images[:batch])
+    starts = list(range(0, len(images) - batch + 1, batch))
+    if starts:
+        starts = starts * -(-MIN_TIMED_CALLS // len(starts))
     times = []
-    for j in range(0, len(images) - batch + 1, batch):
+    for j in starts:
         t0 = time.perf_counter()
         detector.detect(images[j:j + batch])
         times.append((time.perf_counter() - t0) * 1000.0 / batch)

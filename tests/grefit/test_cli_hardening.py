@@ -1,0 +1,252 @@
+"""Bad-input paths of the ``grefit`` CLIs found by review: each a one-line error (exit 2) or a right answer."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+import grefit.evaluation as evaluation_mod
+from grefit.cli import main
+from grefit.hand import JOINT_NAMES
+from grefit.pipeline import Pipeline
+from grefit.rig import StereoRig, default_palm_pose, default_rig
+from grefit.synth import GESTURES
+from grefit.video import VideoSink
+
+
+def run(args, capsys):
+    rc = main(args)
+    return rc, capsys.readouterr()
+
+
+def one_line_error(cap, command):
+    lines = cap.err.strip().splitlines()
+    return len(lines) == 1 and lines[0].startswith(f"grefit {command}: error:") and "Traceback" not in cap.err
+
+
+def write_rig(path, **changes):
+    r = default_rig()
+    d = dict(K1=r.K1, D1=r.D1, K2=r.K2, D2=r.D2, R=r.R, T=r.T, image_size=r.image_size)
+    d.update(changes)
+    StereoRig(**d).save(path)
+    return path
+
+
+def write_frames(path, n, size=(640, 480), fps=30.0):
+    with VideoSink(path, fps, size) as sink:
+        for i in range(n):
+            sink.write(np.full((size[1], size[0], 3), 40 + i, np.uint8))
+
+
+def n_frames_and_size(path):
+    cap = cv2.VideoCapture(str(path))
+    n, shape = 0, None
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        n, shape = n + 1, f.shape
+    cap.release()
+    return n, shape
+
+
+# -- a rig whose right camera is on the left -----------------------------------------
+
+def test_swapped_cameras_are_a_one_line_error(tmp_path, capsys):
+    """``T`` pointing along +x (the cameras swapped) used to end in a ValueError traceback from TipStereo."""
+    rig = write_rig(tmp_path / "swapped.yaml", T=-default_rig().T)
+    rc, cap = run(["evaluate", "--n", "1", "--detector", "oracle", "--rig", str(rig), "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, "evaluate") and "swapped" in cap.err, cap.err
+    left, right = tmp_path / "l.mp4", tmp_path / "r.mp4"
+    write_frames(left, 2)
+    write_frames(right, 2)
+    out = tmp_path / "o"
+    rc, cap = run(["process", str(left), str(right), "--rig", str(rig), "--out", str(out), "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, "process") and "right camera" in cap.err, cap.err
+    assert not out.exists()  # refused before anything was written
+
+
+# -- FFmpeg's own log lines ------------------------------------------------------------
+
+def test_unreadable_video_error_is_one_line_on_the_real_stderr(tmp_path):
+    """OpenCV's FFmpeg backend printed "moov atom not found" on fd 2 beside the one-line error (capsys misses it)."""
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"\x00not a video" * 100)
+    right = tmp_path / "r.mp4"
+    write_frames(right, 2)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("OPENCV_FFMPEG")}
+    p = subprocess.run([sys.executable, "-m", "grefit.cli", "process", str(junk), str(right), "--out",
+                        str(tmp_path / "o"), "--quiet"], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("grefit process: error:") and "junk.mp4" in lines[0], p.stderr
+
+
+# -- truncated views -------------------------------------------------------------------
+
+def test_a_view_shorter_than_its_container_says_is_reported_truncated(tmp_path):
+    """A damaged left view used to read "left and right videos differ in length", blaming the right one too."""
+    from grefit.stereo_video import VideoError, open_stereo
+
+    full = tmp_path / "full.avi"
+    w = cv2.VideoWriter(str(full), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (64, 48))
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        w.write(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+    w.release()
+    data = full.read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: int(len(data) * 0.55)])
+    cap = cv2.VideoCapture(str(cut))
+    announced = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    if announced != 8:
+        pytest.skip(f"this OpenCV build does not announce the AVI's length ({announced})")
+    reader = open_stereo(cut, full)
+    with pytest.raises(VideoError, match=r"cut\.avi \(left view\) is truncated: it ended after \d of the 8 frames"):
+        for _ in reader.batches(4):
+            pass
+    reader.close()
+
+
+# -- odd image sizes -------------------------------------------------------------------
+
+def test_video_sink_refuses_or_pads_odd_sizes(tmp_path):
+    """OpenCV's mp4v writer silently cut a 65x49 frame to 64x48."""
+    with pytest.raises(ValueError, match="even"):
+        VideoSink(tmp_path / "a.mp4", 30.0, (65, 49))
+    assert not list(tmp_path.iterdir())  # no temporary left behind
+    with VideoSink(tmp_path / "b.mp4", 30.0, (65, 49), pad=True) as sink:
+        for _ in range(3):
+            sink.write(np.full((49, 65, 3), 120, np.uint8))
+    n, shape = n_frames_and_size(tmp_path / "b.mp4")
+    assert n == 3 and shape == (50, 66, 3)
+
+
+def odd_rig(tmp_path):
+    K = default_rig().K1.copy()
+    K[0, 2], K[1, 2] = 320.0, 240.0
+    return write_rig(tmp_path / "odd.yaml", K1=K, K2=K, image_size=(641, 481))
+
+
+def test_synth_refuses_a_rig_of_odd_size(tmp_path, capsys):
+    """synth wrote 640x480 videos beside a 641x481 rig.yaml, which process then refused."""
+    out = tmp_path / "o"
+    rc, cap = run(["synth", str(out), "--frames", "2", "--rig", str(odd_rig(tmp_path))], capsys)
+    assert rc == 2 and one_line_error(cap, "synth") and "641x481" in cap.err, cap.err
+    assert not out.exists()
+
+
+def test_render_pads_an_odd_size_and_checks_fps(tmp_path, capsys):
+    csv = tmp_path / "a.csv"
+    csv.write_text("frame," + ",".join(JOINT_NAMES) + "\n" + "".join(
+        f"{i}," + ",".join(f"{v:g}" for v in GESTURES[g]) + "\n" for i, g in enumerate(("open", "fist"))))
+    out = tmp_path / "odd.mp4"
+    rc, _ = run(["render", str(csv), "--rig", str(odd_rig(tmp_path)), "--out", str(out)], capsys)
+    assert rc == 0
+    n, shape = n_frames_and_size(out)
+    assert n == 2 and shape == (482, 642, 3)  # not cut to 640x480
+    # a frame rate the mp4 writer cannot open used to end in an OSError traceback
+    rc, cap = run(["render", str(csv), "--out", str(tmp_path / "fast.mp4"), "--fps", "1e9"], capsys)
+    assert rc == 2 and one_line_error(cap, "render") and "--fps" in cap.err, cap.err
+    assert not (tmp_path / "fast.mp4").exists()
+
+
+# -- synth --frames beside --postures -----------------------------------------------------
+
+def test_synth_frames_may_repeat_the_postures_count(tmp_path, capsys):
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps([{"name": "a", "index_pip_flex": 30}, {"name": "b"}]))
+    rc, _ = run(["synth", str(tmp_path / "o"), "--postures", str(p), "--frames", "2"], capsys)
+    assert rc == 0 and json.loads((tmp_path / "o" / "labels.json").read_text())["n_frames"] == 2
+    rc, cap = run(["synth", str(tmp_path / "o2"), "--postures", str(p), "--frames", "3"], capsys)
+    assert rc == 2 and one_line_error(cap, "synth") and "2 posture" in cap.err, cap.err
+    assert not (tmp_path / "o2").exists()
+
+
+# -- evaluate's frames per second -----------------------------------------------------------
+
+def test_evaluate_fps_leaves_the_first_call_out(monkeypatch):
+    """The first pipeline call (graph tracing, compiled code loading: seconds) set the fps of a small --n."""
+    calls = []
+    real = Pipeline.process
+
+    def slow_first(self, *a, **kw):
+        calls.append(1)
+        if len(calls) == 1:
+            time.sleep(1.0)
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(Pipeline, "process", slow_first)
+    s = evaluation_mod.evaluate_postures(np.zeros((1, 20)), default_rig(), default_palm_pose(), detector="oracle")
+    assert s["n_postures"] == 1 and s["frames_per_second"] > 2.0
+
+
+# -- detect-eval ------------------------------------------------------------------------------
+
+def test_detect_eval_empty_weights_file_is_a_one_line_error(tmp_path, capsys):
+    """torch.load raised EOFError on an empty file, which the command did not catch (a traceback)."""
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    rc, cap = run(["detect-eval", "--n", "1", "--cnn", str(empty), "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, "detect-eval") and "empty.pt" in cap.err, cap.err
+
+
+def test_detector_timing_leaves_the_warm_up_out():
+    """With --n 1 the batch-1 time was one call, the third: torch was still specialising its graphs then."""
+    from grefit.detect.common import Detections
+    from grefit.detect.evaluate import MIN_TIMED_CALLS, _time_detect
+
+    class Slow:
+        calls = 0
+
+        def detect(self, images):
+            self.calls += 1
+            if self.calls <= 3:
+                time.sleep(0.3)
+            return Detections(np.zeros((len(images), 5, 2)), np.zeros((len(images), 5)), np.ones(len(images), bool))
+
+    det = Slow()
+    ms = _time_detect(det, np.zeros((1, 8, 8, 3), np.uint8), 1)
+    assert ms < 100 and det.calls >= 3 + MIN_TIMED_CALLS
+
+
+# -- the environment the CLI sets up --------------------------------------------------------------
+
+def test_cli_bounds_the_openmp_spin_and_keeps_the_users_setting(monkeypatch):
+    """libgomp's default spin made detection up to 30-50x slower when another process was busy on one of two cores."""
+    import grefit.cli as cli
+
+    monkeypatch.delenv("GOMP_SPINCOUNT", raising=False)
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    cli.bounded_omp_spin()
+    assert os.environ["GOMP_SPINCOUNT"] == cli.OMP_SPINCOUNT
+    monkeypatch.setenv("GOMP_SPINCOUNT", "123")
+    cli.bounded_omp_spin()
+    assert os.environ["GOMP_SPINCOUNT"] == "123"
+    monkeypatch.delenv("GOMP_SPINCOUNT")
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    cli.bounded_omp_spin()
+    assert "GOMP_SPINCOUNT" not in os.environ
+    # the command line itself: set before torch is loaded (libgomp reads it then)
+    env = {k: v for k, v in os.environ.items() if k not in ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")}
+    code = ("import os, sys; import grefit.cli as c; c.main(['hand', '--json']); "
+            "sys.stderr.write(os.environ.get('GOMP_SPINCOUNT', '-'))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0 and p.stderr.strip().endswith(cli.OMP_SPINCOUNT), p.stderr
+
+
+@pytest.mark.parametrize("argv", [["process"], ["evaluate", "--n", "abc"], ["synth"], ["bogus"], []])
+def test_argparse_errors_are_one_line(capsys, argv):
+    from grefit.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("grefit") and "error:" in err and err.count("\n") == 1
