@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,22 @@ def check_stereo_rig(rig, path=None):
         raise UsageError(f"rig: {path or DEFAULT_RIG_PATH}: {e}; T = [{t}] m (X_right = R X_left + T): "
                          f"{hint}") from None
     return rig
+
+
+def note_detector_size(rig, detector):
+    """A note on stderr where the views differ in size from the renders the detectors were trained on.
+
+    The committed detectors learnt fingertips in 640×480 views of the default
+    rig (a hand about 35 cm away); other sizes change the hand's scale in
+    pixels, and far smaller views may find no hand at all.
+    """
+    from ..rig import default_rig
+
+    trained = tuple(default_rig().image_size)
+    if detector in ("cnn", "llm") and tuple(rig.image_size) != trained:
+        print(f"note: the {detector} detector was trained on {trained[0]}x{trained[1]} views; these are "
+              f"{rig.image_size[0]}x{rig.image_size[1]}: expect lower accuracy, or no hand found in much smaller ones",
+              file=sys.stderr)
 
 
 def load_palm_pose(path=None):
@@ -120,10 +137,11 @@ def load_angles_csv(path, hand=None):
         raise UsageError(f"cannot read angles CSV {path}: {e}") from None
     missing = [c for c in ("frame",) + JOINT_NAMES if c not in header]
     unknown = [c for c in header if c not in ("frame",) + JOINT_NAMES]
-    if unknown:
-        raise UsageError(f"{path}: unknown column(s): {', '.join(unknown)}")
-    if missing:
-        raise UsageError(f"{path}: missing column(s): {', '.join(missing)}")
+    if missing:  # a misspelt joint shows as both: name the unknown columns beside the missing ones
+        also = f" (unknown column(s): {', '.join(unknown)})" if unknown else ""
+        raise UsageError(f"{path}: missing column(s): {', '.join(missing)}{also}")
+    if unknown:  # every joint is there: other columns (a time, a label) are left alone
+        print(f"note: {path}: ignoring column(s) {', '.join(unknown)}", file=sys.stderr)
     if not rows:
         raise UsageError(f"{path}: no rows")
     frames, angles = [], np.zeros((len(rows), N_JOINTS))
@@ -131,15 +149,22 @@ def load_angles_csv(path, hand=None):
         row = {(k or "").strip(): v for k, v in row.items()}
         where = f"{path}: row {i + 2}"
         try:
-            frames.append(int(float(row["frame"])))
+            frame = float(row["frame"])
             angles[i] = [float(row[n]) for n in JOINT_NAMES]
         except (TypeError, ValueError):
             raise UsageError(f"{where}: non-numeric value") from None
+        if not (np.isfinite(frame) and frame == int(frame) and frame >= 0):
+            raise UsageError(f"{where}: frame must be a whole number >= 0, got {row['frame'].strip()}")
+        frames.append(int(frame))
         if not np.all(np.isfinite(angles[i])):
             raise UsageError(f"{where}: non-finite angle")
         check_limits(angles[i], where, hand)
     order = np.argsort(frames, kind="stable")
-    return np.asarray(frames)[order], angles[order]
+    frames = np.asarray(frames)[order]
+    repeated = frames[1:][np.diff(frames) == 0]
+    if repeated.size:
+        raise UsageError(f"{path}: frame {int(repeated[0])} appears more than once")
+    return frames, angles[order]
 
 
 def make_out_dir(path):

@@ -68,12 +68,13 @@ def run(args):
     from ..evaluation import evaluate_postures, random_test_postures
     from ..hand import HandModel
     from ..render import RenderError, RenderStyle
-    from ._inputs import check_stereo_rig, load_palm_pose, load_postures_json, load_rig
+    from ._inputs import check_stereo_rig, load_palm_pose, load_postures_json, load_rig, note_detector_size
 
     check_seed(args.seed)
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
     if not args.mono:
         check_stereo_rig(rig, args.rig)
+    note_detector_size(rig, args.detector)
     hand = HandModel()
     if args.refine < 0:
         raise UsageError(f"--refine must not be negative, got {args.refine}")

@@ -87,7 +87,7 @@ def _rig_key(rig, palm):
 def prepare(args):
     """Check every input before anything is written; return the pieces of the run."""
     from ..stereo_video import VideoError
-    from ._inputs import check_stereo_rig, load_palm_pose, load_rig
+    from ._inputs import check_stereo_rig, load_palm_pose, load_rig, note_detector_size
 
     if args.batch < 1:
         raise UsageError(f"--batch must be positive, got {args.batch}")
@@ -102,6 +102,7 @@ def prepare(args):
     rig = load_rig(args.rig)
     if not args.mono:
         check_stereo_rig(rig, args.rig)
+    note_detector_size(rig, None if args.labels else args.detector)
     palm = load_palm_pose(args.palm)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -114,7 +115,9 @@ def prepare(args):
         raise UsageError(f"the video frames are {reader.size[0]}x{reader.size[1]} but the rig is calibrated for "
                          f"{rig.image_size[0]}x{rig.image_size[1]}")
     outputs = list(OUTPUTS) + ([VIDEO] if args.render else [])
-    for name in outputs:
+    # without --render an earlier run's reconstruction.mp4 would be left beside
+    # angles it does not show: it counts as an output too (removed with --force)
+    for name in list(OUTPUTS) + [VIDEO]:
         q = out / name
         if q.is_dir():
             raise UsageError(f"{q} is a folder")
@@ -415,6 +418,11 @@ def run(args):
         extra.append((vid, VIDEO))
     summary = build_summary(args, key, all_rows, times, reader, hand)
     write_outputs(out, all_rows, summary, hand, extra)
+    stale = out / VIDEO
+    if not args.render and stale.is_file():  # only with --force (see prepare): an earlier run's video
+        stale.unlink()
+        if not args.quiet:
+            print(f"removed {stale}: an earlier run's reconstruction (this run did not --render)")
     ckpt.discard()
     if not args.quiet:
         print(f"wrote {len(all_rows['frames'])} frames to {out}/ ({', '.join(summary['outputs'])})")

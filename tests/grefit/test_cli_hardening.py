@@ -250,3 +250,17 @@ def test_argparse_errors_are_one_line(capsys, argv):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("grefit") and "error:" in err and err.count("\n") == 1
+
+
+def test_evaluate_notes_views_of_another_size_than_the_detectors_learnt(tmp_path, capsys):
+    from grefit.cli import main
+
+    r = default_rig()
+    K = np.array(r.K1, float)
+    K[:2] *= 1.25  # 800x600: the same field of view
+    rig = write_rig(tmp_path / "big.yaml", K1=K, K2=K, image_size=(800, 600))
+    assert main(["evaluate", "--n", "1", "--rig", str(rig), "--json", "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert "trained on 640x480 views; these are 800x600" in cap.err and "fingertip_mean_mm" in cap.out
+    assert main(["evaluate", "--n", "1", "--json", "--quiet"]) == 0
+    assert "trained on" not in capsys.readouterr().err

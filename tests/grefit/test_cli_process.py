@@ -120,6 +120,16 @@ def test_existing_outputs_need_force_and_survive_a_failure(clip, tmp_path, use_l
     assert run(process_args(clip, out, "--force"), capsys)[0] == 0
 
 
+def test_an_earlier_reconstruction_is_not_left_beside_new_angles(clip, tmp_path, use_labels, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "reconstruction.mp4").write_bytes(b"an earlier run's video")
+    rc, cap = run(process_args(clip, out), capsys)  # without --render it would no longer match angles.csv
+    assert rc == 2 and "reconstruction.mp4 exists" in cap.err and not (out / "angles.csv").exists()
+    assert run(process_args(clip, out, "--force"), capsys)[0] == 0
+    assert (out / "angles.csv").exists() and not (out / "reconstruction.mp4").exists()
+
+
 def test_frames_without_a_hand_are_flagged_rows(clip, tmp_path, use_labels, capsys):
     use_labels(no_hand=(3, 4))
     out = tmp_path / "run"

@@ -43,6 +43,19 @@ def test_render_bad_csv(tmp_path, capsys):
     header = ("frame",) + tuple(n.replace("ring_pip_flex", "ring_pip") for n in JOINT_NAMES)
     write_csv(tmp_path / "b.csv", [[0, *np.zeros(20)]], header=header)
     assert main(["render", str(tmp_path / "b.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
-    assert "unknown column(s): ring_pip" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "missing column(s): ring_pip_flex (unknown column(s): ring_pip)" in err
+    for rows, message in (([[1.5, *np.zeros(20)]], "frame must be a whole number"),
+                          ([[-1, *np.zeros(20)]], "frame must be a whole number"),
+                          ([[0, *np.zeros(20)], [0, *np.zeros(20)]], "frame 0 appears more than once")):
+        write_csv(tmp_path / "c.csv", rows)
+        assert main(["render", str(tmp_path / "c.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
+        assert message in capsys.readouterr().err
     assert main(["render", str(tmp_path / "none.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
     assert not (tmp_path / "o.mp4").exists()
+
+
+def test_render_ignores_extra_columns(tmp_path, capsys):
+    write_csv(tmp_path / "a.csv", [[0, *np.zeros(20), 0.0]], header=("frame",) + JOINT_NAMES + ("time_s",))
+    assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o.mp4")]) == 0
+    assert "ignoring column(s) time_s" in capsys.readouterr().err and (tmp_path / "o.mp4").exists()
