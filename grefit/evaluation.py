@@ -50,12 +50,16 @@ def random_test_postures(n, seed, hand=None, mono=False):
     return a
 
 
-def render_pairs(angles, rig, palm_pose, style=None, progress=False, desc="render"):
-    """Render stereo pairs of postures: (lefts, rights, labels list)."""
+def render_pairs(angles, rig, palm_pose, style=None, progress=False, desc="render", hand=None):
+    """Render stereo pairs of postures: (lefts, rights, labels list).
+
+    ``hand``: the :class:`~grefit.hand.HandModel` rendered and labelled
+    (default: the 185 mm hand).
+    """
     from .render import Renderer
     from .synth import render_stereo_views
 
-    renderer = Renderer(*rig.image_size)
+    renderer = Renderer(*rig.image_size, hand=hand)
     lefts, rights, labels = [], [], []
     it = angles
     if progress:
@@ -201,7 +205,7 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
         chunks = tqdm(chunks, desc="evaluate", unit="batch", mininterval=0.5)
     for s in chunks:
         a = angles[s:s + batch]
-        lefts, rights, labels = render_pairs(a, rig, palm_pose, style)
+        lefts, rights, labels = render_pairs(a, rig, palm_pose, style, hand=hand)
         dets = right = None
         if det is None:  # the oracle: true pixels in both views
             dets, right = (Detections(xy=np.stack([l[f"pixels_{v}"] for l in labels]).astype(float),

@@ -175,6 +175,10 @@ def load_stereo_calibration(path=None):
     return doc
 
 
+def _hand_length(hand):
+    return float(getattr(hand, "hand_length_mm", float("nan")))
+
+
 def palm_centre_hand(hand):
     """The palm's centre in the hand frame (metres): the mean of the wrist and the four MCP joints."""
     kp = np.asarray(hand.keypoints(np.zeros(20)), dtype=float)
@@ -243,13 +247,16 @@ class Pipeline:
     detector : object with ``detect(images)``, optional
         Needed unless detections are passed to :meth:`process`.
     hand : grefit.hand.HandModel, optional
+        Default: the hand ``posture`` was built for, else the 185 mm hand.
+        The PSOMs, the palm centre and the refinement's renders all use it.
     mono : bool
         Left view only (2-D fingertips, tendon coupling).
     stereo_options : dict, optional
         Keyword arguments of :class:`TipStereo`.
     posture : HandPosture, optional
         Reuse prebuilt PSOMs (they are built in milliseconds anyway); it must
-        have been built with this rig and palm pose.
+        have been built with this rig and palm pose, and for ``hand`` (a
+        ``ValueError`` names the two hand lengths otherwise).
     tip_depth_mix : float, optional
         The stereo measurement model's ``k`` (:mod:`grefit.posture`); default
         from ``data/stereo_calibration.json``.
@@ -277,7 +284,12 @@ class Pipeline:
         self.rig = rig
         self.palm_pose = palm_pose
         self.detector = detector
-        self.hand = hand or HandModel()
+        if hand is None:  # the hand the given PSOMs were built for, else the default 185 mm hand
+            hand = posture.hand if posture is not None else HandModel()
+        elif posture is not None and not np.isclose(_hand_length(posture.hand), _hand_length(hand), equal_nan=True):
+            raise ValueError(f"the HandPosture was built for a {_hand_length(posture.hand):g} mm hand, "
+                             f"the pipeline's hand is {_hand_length(hand):g} mm")
+        self.hand = hand
         self.mono = bool(mono)
         calib = load_stereo_calibration()
         if posture is None:
@@ -292,7 +304,9 @@ class Pipeline:
         self.two_view = stereo_mode in ("tips", "fused") and not self.mono
         self.mode = "mono" if self.mono else {"tips": "tip", "fused": "fused", "template": "observed"}[stereo_mode]
         self.tracker = PostureTracker(posture, mode=self.mode)
-        opts = {"depth_range": depth_range_for(palm_pose)}
+        # depth_range_for's reach is a 185 mm hand's (with room to spare): a longer hand reaches further
+        reach = 0.22 * max(1.0, _hand_length(self.hand) / 185.0) if np.isfinite(_hand_length(self.hand)) else 0.22
+        opts = {"depth_range": depth_range_for(palm_pose, reach=reach)}
         opts.update(calib.get("stereo_options", {}))
         opts.update(stereo_options or {})
         self.stereo = None if self.mono else TipStereo(rig, **opts)
@@ -325,7 +339,7 @@ class Pipeline:
         from .render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(*self.rig.image_size)
+            self._renderer = Renderer(*self.rig.image_size, hand=self.hand)
         B = lefts.shape[0]
         angles = first.angles_deg.copy()
         ok = found.copy()

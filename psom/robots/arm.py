@@ -46,6 +46,21 @@ The embedding (10-D, like the paper's)
 ``c8``, ``c9`` and ``c10`` are polynomials of degree <= 2 in the joint angles,
 so a PSOM with 5 nodes per axis represents them (and the angles) exactly; only
 the tip position ``r`` is approximated.
+
+Changing the arm
+----------------
+Every function reads the module's constants when it is called: assign
+:data:`LINKS_M`, change :data:`JOINT_RANGES_DEG` (in place or by assigning a
+new (4, 2) array) or the path's :data:`PATH_CENTER`, :data:`PATH_SEMI_AXES`,
+:data:`PATH_TILT_DEG`, and the kinematics, the DLS baseline, the node axes,
+the self-motion, the goals, :func:`experiment` and its report follow.
+:data:`REACH_M`, :data:`LIMITS` and :data:`HOME` are derived: reading them
+gives the value of the current ``LINKS_M`` and ``JOINT_RANGES_DEG``;
+assigning one (``arm.LIMITS = ...``, radians) overrides the derivation until
+the assignment is deleted (an assigned ``LIMITS`` then also stands for the
+joint ranges in degrees).  :func:`self_motion` assumes a base range narrower
+than +-90 deg (it does not look for solutions with the tip behind the
+column).  Networks already built keep the arm they were built from.
 """
 
 from __future__ import annotations
@@ -58,6 +73,7 @@ import numpy as np
 from .._nodes import chebyshev_nodes, equidistant_nodes
 from .._psom import PSOM
 from .._search import Schedule
+from ._derived import derived_constants
 
 __all__ = [
     "LINKS_M", "REACH_M", "JOINT_NAMES", "JOINT_RANGES_DEG", "LIMITS", "HOME",
@@ -75,8 +91,9 @@ __all__ = [
 #: Chosen: a table-top arm about a human arm's size.
 LINKS_M = (0.30, 0.35, 0.30, 0.20)
 
-#: The reach (m): the largest distance of the tip from the shoulder, l2 + l3 + l4.
-REACH_M = float(sum(LINKS_M[1:]))
+#: ``REACH_M`` (derived on access, unless assigned): the reach (m), the
+#: largest distance of the tip from the shoulder, l2 + l3 + l4 of the current
+#: :data:`LINKS_M`.
 
 JOINT_NAMES = ("base", "shoulder", "elbow", "wrist")
 
@@ -86,11 +103,34 @@ JOINT_NAMES = ("base", "shoulder", "elbow", "wrist")
 #: (Chebyshev nodes, random joint angles; see :func:`fk_error`).
 JOINT_RANGES_DEG = np.array([[-50.0, 50.0], [0.0, 100.0], [0.0, 100.0], [0.0, 100.0]])
 
-#: The joint ranges in radians, (4, 2).
-LIMITS = np.radians(JOINT_RANGES_DEG)
+#: ``LIMITS`` (derived on access, unless assigned): the current joint ranges
+#: in radians, (4, 2).
+#:
+#: ``HOME`` (derived on access, unless assigned): the rest posture every
+#: tracking run starts from, the middle of the current ranges (rad).
 
-#: The rest posture every tracking run starts from: the middle of the ranges.
-HOME = LIMITS.mean(axis=1)
+_DERIVED = {
+    "REACH_M": lambda: float(sum(LINKS_M[1:])),
+    "LIMITS": lambda: np.radians(np.asarray(JOINT_RANGES_DEG, dtype=float).reshape(4, 2)),
+    "HOME": lambda: _limits().mean(axis=1),
+}
+
+
+# module.NAME for the derived names; _constant(NAME) inside: an assigned value, else the derived one
+__getattr__, _constant = derived_constants(globals(), _DERIVED, __name__)
+
+
+def _limits():
+    return np.asarray(_constant("LIMITS"), dtype=float).reshape(4, 2)
+
+
+def _ranges_deg():
+    """The joint ranges in degrees, (4, 2): :data:`JOINT_RANGES_DEG`, or an assigned ``LIMITS``."""
+    return np.degrees(_limits()) if "LIMITS" in globals() else np.asarray(JOINT_RANGES_DEG, dtype=float).reshape(4, 2)
+
+
+def _home(home):
+    return np.asarray(_constant("HOME") if home is None else home, dtype=float)
 
 #: Names of the embedding's 10 components and their indices.
 COMPONENTS = ("theta1", "theta2", "theta3", "theta4", "rx", "ry", "rz", "c8", "c9", "c10")
@@ -138,7 +178,6 @@ def joint_points(theta):
 
 # d phi_i / d theta: rows phi2, phi3, phi4
 _DPHI = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 1.0, -1.0, 0.0], [0.0, 1.0, -1.0, -1.0]])
-_LINKS_DISTAL = np.array(LINKS_M[1:])
 
 
 def jacobian(theta):
@@ -206,7 +245,7 @@ def self_motion(r, n=3601):
     r = np.asarray(r, dtype=float)
     single = r.ndim == 1
     r = np.atleast_2d(r)
-    lo, hi = LIMITS[:, 0], LIMITS[:, 1]
+    lo, hi = _limits()[:, 0], _limits()[:, 1]
     _, l2, l3, l4 = LINKS_M
     p4 = np.linspace(lo[1] - hi[2] - hi[3], hi[1] - lo[2] - lo[3], n)[None, :]
     th1 = np.arctan2(r[:, 1], r[:, 0])[:, None]
@@ -238,7 +277,7 @@ def node_axes(n=5, kind="chebyshev"):
     if kind not in NODE_KINDS:
         raise ValueError(f"kind must be one of {NODE_KINDS}, got {kind!r}")
     make = chebyshev_nodes if kind == "chebyshev" else equidistant_nodes
-    return [make(n, lo, hi) for lo, hi in LIMITS]
+    return [make(n, lo, hi) for lo, hi in _limits()]
 
 
 def search_margin(n=5, kind="chebyshev"):
@@ -268,7 +307,8 @@ def fk_error(net, n=2000, seed=0):
     components reproduce ``theta`` exactly, so ``s = theta``).
     """
     rng = np.random.default_rng(seed)
-    T = rng.uniform(LIMITS[:, 0], LIMITS[:, 1], (n, 4))
+    lim = _limits()
+    T = rng.uniform(lim[:, 0], lim[:, 1], (n, 4))
     e = np.linalg.norm(net.manifold(T)[:, R] - forward(T), axis=1)
     return float(e.mean()), float(e.max())
 
@@ -284,12 +324,17 @@ PATH_SEMI_AXES = (0.20, 0.12)
 PATH_TILT_DEG = 35.0
 
 
-def elliptical_path(n=120, center=PATH_CENTER, semi_axes=PATH_SEMI_AXES, tilt_deg=PATH_TILT_DEG):
+def elliptical_path(n=120, center=None, semi_axes=None, tilt_deg=None):
     """``n`` points (m) of a slanted ellipse, once round, (n, 3).
 
     The major axis runs sideways (along ``y``), the minor axis in the
     ``x``-``z`` plane rising outwards at ``tilt_deg`` above the horizontal.
+    Defaults: the current :data:`PATH_CENTER`, :data:`PATH_SEMI_AXES` and
+    :data:`PATH_TILT_DEG`.
     """
+    center = PATH_CENTER if center is None else center
+    semi_axes = PATH_SEMI_AXES if semi_axes is None else semi_axes
+    tilt_deg = PATH_TILT_DEG if tilt_deg is None else tilt_deg
     n = int(n)
     if n < 2:
         raise ValueError(f"the path needs at least 2 points, got {n}")
@@ -347,7 +392,7 @@ def mode_goal(mode, joint=4, angle_deg=75.0):
     if mode == "angle":
         if joint not in (2, 3, 4):
             raise ValueError(f"the given joint must be 2, 3 or 4, got {joint!r}")
-        lo, hi = JOINT_RANGES_DEG[joint - 1]
+        lo, hi = _ranges_deg()[joint - 1]
         if not lo <= angle_deg <= hi:
             raise ValueError(f"theta{joint} = {angle_deg} deg lies outside its range [{lo:g}, {hi:g}] deg")
         return Goal("angle", joint - 1, float(np.radians(angle_deg)), 1.0, "deg", deg)
@@ -410,7 +455,7 @@ def _weights(goal, schedule, steps=10):
     raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
 
 
-def track_psom(net, path, goal=None, schedule="fixed", home=HOME, steps=10, restarts=1):
+def track_psom(net, path, goal=None, schedule="fixed", home=None, steps=10, restarts=1):
     """Track ``path`` with the PSOM: one best-match search per point, warm-started at the previous ``s*``.
 
     The inputs are the tip position (``p_5..7 = 1``) and, for a goal, its
@@ -422,14 +467,15 @@ def track_psom(net, path, goal=None, schedule="fixed", home=HOME, steps=10, rest
     library's restart threshold (a soft goal the kinematics does not allow, or
     a poor local minimum), from ``restarts`` of the nearest nodes; the best
     trial wins.  A joint held at its limit by a soft goal is handled by the
-    search's active set (the coordinate is frozen on the box).
+    search's active set (the coordinate is frozen on the box).  ``home``
+    (rad) defaults to the current :data:`HOME`.
     """
     path = np.asarray(path, dtype=float)
     p = _weights(goal, schedule, steps)
     x = np.full(len(COMPONENTS), np.nan)
     if goal is not None:
         x[goal.component] = goal.target
-    s = np.asarray(home, dtype=float)
+    s = _home(home)
     theta = np.empty((len(path), 4))
     w_r = np.empty((len(path), 3))
     iters = np.empty(len(path), int)
@@ -445,7 +491,7 @@ def track_psom(net, path, goal=None, schedule="fixed", home=HOME, steps=10, rest
     return Track(theta, seconds, iters, np.linalg.norm(w_r - path, axis=1), conv)
 
 
-def track_dls(path, goal=None, home=HOME, damping=0.01, gain=0.3, max_iter=100, tol=1e-9):
+def track_dls(path, goal=None, home=None, damping=0.01, gain=0.3, max_iter=100, tol=1e-9):
     """The baseline: damped-least-squares IK with the goal's gradient projected into the null space.
 
     Per point, from the previous solution, iterate
@@ -457,11 +503,13 @@ def track_dls(path, goal=None, home=HOME, damping=0.01, gain=0.3, max_iter=100, 
     limit whose step points outwards is frozen for that iteration (its column
     of ``J`` and its entry of ``F = diag(free)`` set to 0) and the step is
     computed again.  Uses the exact kinematics: it shows what a textbook method
-    does with the same goal, not what a 625-sample network can.
+    does with the same goal, not what a 625-sample network can.  ``home``
+    (rad) defaults to the current :data:`HOME`.
     """
     path = np.asarray(path, dtype=float)
-    lo, hi = LIMITS[:, 0], LIMITS[:, 1]
-    th = np.clip(np.asarray(home, dtype=float), lo, hi)
+    lo, hi = _limits()[:, 0], _limits()[:, 1]
+    th = np.clip(_home(home), lo, hi)
+    links = np.array(LINKS_M[1:], dtype=float)
     theta = np.empty((len(path), 4))
     iters = np.empty(len(path), int)
     conv = np.zeros(len(path), bool)
@@ -469,7 +517,7 @@ def track_dls(path, goal=None, home=HOME, damping=0.01, gain=0.3, max_iter=100, 
     t0 = time.perf_counter()
     for i, r in enumerate(path):
         for it in range(max_iter):
-            tip, J = _tip_and_jacobian(th)
+            tip, J = _tip_and_jacobian(th, links)
             e = r - tip
             grad = None
             if goal is not None:
@@ -495,9 +543,12 @@ def track_dls(path, goal=None, home=HOME, damping=0.01, gain=0.3, max_iter=100, 
     return Track(theta, time.perf_counter() - t0, iters, None, conv)
 
 
-def _tip_and_jacobian(th):
-    """:func:`forward` and :func:`jacobian` of one joint vector (4,), in one pass (the baseline's inner loop)."""
-    links = _LINKS_DISTAL
+def _tip_and_jacobian(th, links=None):
+    """:func:`forward` and :func:`jacobian` of one joint vector (4,), in one pass (the baseline's inner loop).
+
+    ``links``: l2, l3, l4 (default: the current :data:`LINKS_M`).
+    """
+    links = np.array(LINKS_M[1:], dtype=float) if links is None else links
     phi = _DPHI @ th
     cphi, sphi = np.cos(phi), np.sin(phi)
     rho, zeta = links @ cphi, links @ sphi
@@ -537,15 +588,16 @@ def evaluate(path, track, goal, optimum=None):
     path = np.asarray(path, dtype=float)
     th = track.theta
     err = np.linalg.norm(forward(th) - path, axis=1)
+    reach = float(_constant("REACH_M"))
     deg = 180.0 / np.pi
     travel = np.abs(np.diff(th, axis=0)).sum(axis=0) * deg
     E = embed(th)
     out = {
         "mean_position_error": float(err.mean()),
         "max_position_error": float(err.max()),
-        "reach": REACH_M,
-        "mean_position_error_fraction": float(err.mean() / REACH_M),
-        "max_position_error_fraction": float(err.max() / REACH_M),
+        "reach": reach,
+        "mean_position_error_fraction": float(err.mean() / reach),
+        "max_position_error_fraction": float(err.max() / reach),
         "secondary_goal": None,
         "secondary_unit": None,
         "secondary_residual": None,
@@ -631,12 +683,13 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
     report = {
         "modes": rows,
         "baseline": base_rows,
-        "arm": {"links": list(LINKS_M), "reach": REACH_M, "joint_ranges_deg": JOINT_RANGES_DEG.tolist(),
-                "home_deg": np.degrees(HOME).tolist()},
+        "arm": {"links": list(LINKS_M), "reach": float(_constant("REACH_M")),
+                "joint_ranges_deg": _ranges_deg().tolist(),
+                "home_deg": np.degrees(_home(None)).tolist()},
         "network": {"shape": list(net.shape), "nodes": nodes, "dimension": net.d, "build_seconds": build_s,
                     "fk_error_mean": fk_mean, "fk_error_max": fk_max},
         "path": {"points": int(n_points), "center": list(PATH_CENTER), "semi_axes": list(PATH_SEMI_AXES),
-                 "tilt_deg": PATH_TILT_DEG},
+                 "tilt_deg": float(PATH_TILT_DEG)},
     }
     if "angle" in modes:
         report["angle_goal"] = {"joint": joint, "angle_deg": angle_deg}

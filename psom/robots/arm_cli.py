@@ -59,7 +59,7 @@ def _parse(args):
     if joint not in (2, 3, 4):
         raise UsageError(f"--joint must be 2, 3 or 4, got {joint}")
     angle = _number(args.angle, "angle")
-    lo, hi = arm.JOINT_RANGES_DEG[joint - 1]
+    lo, hi = arm._ranges_deg()[joint - 1]
     if not lo <= angle <= hi:
         raise UsageError(f"--angle {angle:g} lies outside theta{joint}'s range [{lo:g}, {hi:g}] deg")
     figure = args.figure

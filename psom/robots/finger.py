@@ -12,6 +12,24 @@ where it comes from or that it is chosen.
 
 Units: angles in degrees, lengths in millimetres, at every boundary.
 
+Changing the finger
+-------------------
+Every function reads the module's constants when it is called, so a finger
+of other proportions is one assignment away, e.g. ``F.KAPPA = 2 / 3``,
+``F.JOINT_RANGES_DEG[2, 1] = 60`` (in place or by assigning a new (3, 2)
+array), ``F.SCALE = 1.0`` or ``F.HAND_LENGTH_MM = 200``: the kinematics, the
+pistons, the node axes and training sets, the search margin, the test sets,
+:func:`ik_queries`, :func:`workspace_length` and everything in
+:mod:`psom.robots.finger_eval` follow.  Two constants are derived:
+:data:`LINKS_MM` (from ``SCALE``, ``HAND_LENGTH_MM`` and ``INDEX_FRACTIONS``)
+and :data:`CYLINDERS` (from :data:`CYLINDER_GEOMETRY`, with each piston's zero
+at its joint's current lower limit); reading them gives the value of the
+current constants, and assigning them (``F.LINKS_MM = (50, 30, 20)``)
+overrides the derivation until the assignment is deleted (``del F.LINKS_MM``).
+:func:`workspace_length` is cached per set of constants: a change is picked up
+without ``workspace_length.cache_clear()`` (which still works).  Networks
+already built keep the finger they were built from.
+
 Coordinates
 -----------
 The fingertip position ``r`` is relative to the base (MCP) joint centre, where
@@ -49,10 +67,11 @@ from functools import lru_cache
 import numpy as np
 
 from .._nodes import chebyshev_nodes, equidistant_nodes
+from ._derived import derived_constants
 
 __all__ = [
     "HAND_LENGTH_MM", "SCALE", "INDEX_FRACTIONS", "LINKS_MM", "KAPPA",
-    "JOINT_NAMES", "JOINT_RANGES_DEG", "Cylinder", "CYLINDERS",
+    "JOINT_NAMES", "JOINT_RANGES_DEG", "Cylinder", "CYLINDER_GEOMETRY", "CYLINDERS",
     "COMPONENTS", "THETA", "PISTONS", "TIP",
     "pistons", "joints_from_pistons", "tip", "embed", "lever_arm",
     "workspace_length", "NODE_KINDS", "node_axes", "training_set", "build_psom", "search_margin",
@@ -75,7 +94,9 @@ SCALE = 1.1
 INDEX_FRACTIONS = (0.245, 0.143, 0.097)
 
 #: Link lengths (proximal, middle, distal phalanx), mm: 49.9, 29.1, 19.7.
-LINKS_MM = tuple(SCALE * HAND_LENGTH_MM * f for f in INDEX_FRACTIONS)
+#: Derived on access: ``SCALE * HAND_LENGTH_MM * INDEX_FRACTIONS`` of the
+#: current constants, unless assigned (see "Changing the finger" above).
+#: (Bound by the module's ``__getattr__``; the name is listed in ``__all__``.)
 
 #: DIP angle = KAPPA * PIP angle.  Chosen 1: the issue asks for two coupled
 #: distal joints "through about 90 deg" each; a human finger is nearer 2/3
@@ -135,11 +156,34 @@ class Cylinder:
 #:    40..130 deg; stroke 14.1 mm.
 #:  - distal: inside the proximal phalanx (b = 30 mm) to the middle phalanx
 #:    (a = 7 mm), 50..140 deg; stroke 9.6 mm; the DIP follows by the coupling.
-CYLINDERS = (
-    Cylinder(a=8.0, b=36.0, phi0=90.0, theta_min=JOINT_RANGES_DEG[0, 0]),
-    Cylinder(a=10.0, b=40.0, phi0=40.0, theta_min=JOINT_RANGES_DEG[1, 0]),
-    Cylinder(a=7.0, b=30.0, phi0=50.0, theta_min=JOINT_RANGES_DEG[2, 0]),
-)
+#:
+#: ``(a, b, phi0)`` per joint; :data:`CYLINDERS` adds each piston's zero, the
+#: joint's current lower limit.
+CYLINDER_GEOMETRY = ((8.0, 36.0, 90.0), (10.0, 40.0, 40.0), (7.0, 30.0, 50.0))
+
+#: ``CYLINDERS`` (derived on access, unless assigned): one :class:`Cylinder`
+#: per joint from :data:`CYLINDER_GEOMETRY`, ``theta_min`` the joint's lower
+#: limit in the current :data:`JOINT_RANGES_DEG`, so that ``c = 0`` there.
+
+
+def _ranges():
+    """The current joint ranges, (3, 2) float degrees."""
+    r = np.asarray(JOINT_RANGES_DEG, dtype=float)
+    if r.shape != (3, 2):
+        raise ValueError(f"JOINT_RANGES_DEG must have shape (3, 2), got {r.shape}")
+    return r
+
+
+_DERIVED = {
+    "LINKS_MM": lambda: tuple(float(SCALE * HAND_LENGTH_MM * f) for f in INDEX_FRACTIONS),
+    "CYLINDERS": lambda: tuple(Cylinder(a=float(a), b=float(b), phi0=float(p), theta_min=float(lo))
+                               for (a, b, p), lo in zip(CYLINDER_GEOMETRY, _ranges()[:, 0])),
+}
+
+
+# module.NAME for the derived names; _constant(NAME) inside: an assigned value, else the derived one
+__getattr__, _constant = derived_constants(globals(), _DERIVED, __name__)
+
 
 #: The 9 components of a training tuple (theta, c, r) and their index slices.
 COMPONENTS = ("theta1_deg", "theta2_deg", "theta3_deg", "c1_mm", "c2_mm", "c3_mm", "x_mm", "y_mm", "z_mm")
@@ -158,20 +202,20 @@ def _joints(theta_deg):
 def pistons(theta_deg):
     """Piston positions ``c`` (mm) of joint angles ``theta`` (deg), (..., 3) -> (..., 3)."""
     t = _joints(theta_deg)
-    return np.stack([cyl.piston(t[..., i]) for i, cyl in enumerate(CYLINDERS)], axis=-1)
+    return np.stack([cyl.piston(t[..., i]) for i, cyl in enumerate(_constant("CYLINDERS"))], axis=-1)
 
 
 def joints_from_pistons(c_mm):
     """Joint angles (deg) of piston positions (mm): the exact inverse of :func:`pistons`."""
     c = _joints(c_mm)
-    return np.stack([cyl.angle(c[..., i]) for i, cyl in enumerate(CYLINDERS)], axis=-1)
+    return np.stack([cyl.angle(c[..., i]) for i, cyl in enumerate(_constant("CYLINDERS"))], axis=-1)
 
 
 def tip(theta_deg):
     """Forward kinematics: fingertip position ``r`` (mm) of ``theta`` (deg), (..., 3) -> (..., 3)."""
     t = np.radians(_joints(theta_deg))
     g, f, d = t[..., 0], t[..., 1], t[..., 2]
-    l1, l2, l3 = LINKS_MM
+    l1, l2, l3 = _constant("LINKS_MM")
     a2 = f + d
     a3 = f + (1.0 + KAPPA) * d
     u = l1 * np.cos(f) + l2 * np.cos(a2) + l3 * np.cos(a3)   # along the finger's plane
@@ -191,20 +235,36 @@ def lever_arm(r_mm):
     return np.hypot(r[..., 0], r[..., 1])
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=32)
+def _workspace_length(key):
+    from scipy.spatial import ConvexHull
+
+    axes = [np.linspace(lo, hi, k) for (lo, hi), k in zip(_ranges(), (31, 61, 61))]
+    pts = tip(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3))
+    hull = pts[ConvexHull(pts).vertices]
+    d2 = ((hull[:, None, :] - hull[None, :, :]) ** 2).sum(-1)
+    return float(np.sqrt(d2.max()))
+
+
+def _workspace_key():
+    """Everything :func:`tip` and the ranges depend on: the cache key of :func:`workspace_length`."""
+    return (tuple(float(v) for v in _constant("LINKS_MM")), float(KAPPA), tuple(_ranges().ravel().tolist()))
+
+
 def workspace_length():
     """The maximum workspace length (mm): the largest distance between two fingertip positions.
 
     Taken over a dense 31 x 61 x 61 joint grid through the full ranges (the
     extremes lie on the grid's border); the paper's finger has 160 mm.
+    Cached per finger (link lengths, ``KAPPA``, joint ranges), so a changed
+    constant is picked up at once; ``workspace_length.cache_clear()`` empties
+    the cache.
     """
-    from scipy.spatial import ConvexHull
+    return _workspace_length(_workspace_key())
 
-    axes = [np.linspace(lo, hi, k) for (lo, hi), k in zip(JOINT_RANGES_DEG, (31, 61, 61))]
-    pts = tip(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3))
-    hull = pts[ConvexHull(pts).vertices]
-    d2 = ((hull[:, None, :] - hull[None, :, :]) ** 2).sum(-1)
-    return float(np.sqrt(d2.max()))
+
+workspace_length.cache_clear = _workspace_length.cache_clear
+workspace_length.cache_info = _workspace_length.cache_info
 
 
 # -- training and test sets ---------------------------------------------------
@@ -228,7 +288,7 @@ def node_axes(n, nodes="equidistant"):
         make = chebyshev_nodes
     else:
         raise ValueError(f"nodes must be one of {NODE_KINDS}, got {nodes!r}")
-    return [make(int(k), lo, hi) for k, (lo, hi) in zip(counts, JOINT_RANGES_DEG)]
+    return [make(int(k), lo, hi) for k, (lo, hi) in zip(counts, _ranges())]
 
 
 def training_set(n, nodes="equidistant", embedding=embed):
@@ -251,7 +311,7 @@ def search_margin(axes, extra=0.1):
     inside it and need more (e.g. 0.19 for n = 3).
     """
     m = 0.0
-    for a, (lo, hi) in zip(axes, JOINT_RANGES_DEG):
+    for a, (lo, hi) in zip(axes, _ranges()):
         span = a[-1] - a[0]
         need = max(a[0] - (lo - extra * (hi - lo)), (hi + extra * (hi - lo)) - a[-1])
         m = max(m, need / span)
@@ -271,13 +331,13 @@ def build_psom(n, nodes="equidistant", local=None):
 
 def grid_test_set(k=10):
     """The "banana" set: a k x k x k joint grid through the full ranges, (k^3, 3) deg."""
-    axes = [np.linspace(lo, hi, k) for lo, hi in JOINT_RANGES_DEG]
+    axes = [np.linspace(lo, hi, k) for lo, hi in _ranges()]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
 def random_joints(n, rng):
     """``n`` joint configurations uniform in the joint ranges, (n, 3) deg."""
-    lo, hi = JOINT_RANGES_DEG[:, 0], JOINT_RANGES_DEG[:, 1]
+    lo, hi = _ranges()[:, 0], _ranges()[:, 1]
     return rng.uniform(lo, hi, (int(n), 3))
 
 
@@ -303,7 +363,8 @@ def ik_queries(n, rng, with_kind=False):
     - ``singular``: near the fully adducted pose, ``theta_2`` in 86..90 deg and
       ``theta_3`` in 0..4 deg, ``theta_1`` uniform: the tip is within a few mm
       of the gyration axis, so ``theta_1`` is (nearly) undefined: compare
-      these in Cartesian space.
+      these in Cartesian space.  Always within the current joint ranges
+      (where they exclude that pose: the 4 deg next to the nearest limit).
 
     Parameters
     ----------
@@ -321,7 +382,7 @@ def ik_queries(n, rng, with_kind=False):
     n = int(n)
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
-    lo, hi = JOINT_RANGES_DEG[:, 0], JOINT_RANGES_DEG[:, 1]
+    lo, hi = _ranges()[:, 0], _ranges()[:, 1]
     span = hi - lo
     n_border = n_sing = n // 3
     n_rand = n - n_border - n_sing
@@ -336,12 +397,24 @@ def ik_queries(n, rng, with_kind=False):
     at_limit = np.where(upper, hi - inset, lo + inset)
     t_border = np.where(pick, at_limit, t_border)
 
-    t_sing = np.c_[rng.uniform(lo[0], hi[0], n_sing), rng.uniform(86.0, 90.0, n_sing), rng.uniform(0.0, 4.0, n_sing)]
+    f_lo, f_hi = _within(86.0, 90.0, lo[1], hi[1])
+    d_lo, d_hi = _within(0.0, 4.0, lo[2], hi[2])
+    t_sing = np.c_[rng.uniform(lo[0], hi[0], n_sing), rng.uniform(f_lo, f_hi, n_sing), rng.uniform(d_lo, d_hi, n_sing)]
 
     theta = np.concatenate([t_rand, t_border, t_sing])
     kind = np.repeat(np.arange(3), [n_rand, n_border, n_sing])
     out = (tip(theta), theta)
     return out + (kind,) if with_kind else out
+
+
+def _within(a, b, lo, hi):
+    """The interval [a, b] cut to the joint range [lo, hi]; where they do not meet, the piece of the range
+    of the same width next to [a, b]."""
+    if a > hi:
+        return max(lo, hi - (b - a)), hi
+    if b < lo:
+        return lo, min(hi, lo + (b - a))
+    return max(a, lo), min(b, hi)
 
 
 #: The 7 components of :func:`finger_embedding_7d`.

@@ -328,3 +328,47 @@ def test_reader_reports_truncation_after_the_good_frames(tmp_path):
             got.extend(idx.tolist())
     reader.close()
     assert got == list(range(6))
+
+
+def test_evaluation_renders_and_labels_the_given_hand():
+    """A non-default hand is rendered, labelled and solved as itself, never as the 185 mm hand."""
+    rig, palm = default_rig(), default_palm_pose()
+    small = HandModel(150)
+    angles = random_test_postures(4, 8, small)
+    _, _, labels = render_pairs(angles, rig, palm, hand=small)
+    np.testing.assert_allclose(np.stack([l["fingertips_hand"] for l in labels]), small.fingertips(angles), atol=1e-12)
+    s = evaluate_postures(angles, rig, palm, detector="oracle", batch=4, hand=small)
+    assert s["psom_stage_max_mm"] < 0.5 and s["n_measured"] == s["n_visible_tips"] > 0
+    assert s["fingertip_mean_mm"] < 0.5 and s["angle_mean_deg"] < 1.0
+
+
+def test_pipeline_hand_follows_its_posture_and_refines_with_it(rendered):
+    from grefit.posture import HandPosture
+
+    rig, palm = rendered[:2]
+    big = HandModel(230)
+    pipe = Pipeline(rig, palm, posture=HandPosture(big, rig=rig, palm_pose=palm))
+    assert pipe.hand is big
+    np.testing.assert_allclose(pipe.palm_centre_px, Pipeline(rig, palm, hand=big).palm_centre_px)
+    with pytest.raises(ValueError, match="230"):
+        Pipeline(rig, palm, hand=HandModel(), posture=pipe.posture)
+    angles = random_test_postures(2, 9, big)
+    lefts, rights, labels = render_pairs(angles, rig, palm, hand=big)
+    pipe = Pipeline(rig, palm, hand=big, refine=1)
+    res = pipe.process(np.arange(2), lefts, rights, detections=oracle(labels), warm=False,
+                       right_detections=oracle_right(labels))
+    assert pipe._renderer.hand is big
+    vis = np.stack([l["visible"] & l["visible_right"] for l in labels]) & res.found
+    gt = np.stack([l["fingertips_cam"] for l in labels])
+    assert vis.sum() >= 5 and np.median(1000.0 * np.linalg.norm(res.tips_cam - gt, axis=2)[vis]) < 0.5
+
+
+def test_stereo_depth_range_holds_a_long_hand():
+    """The searched depths reach as far as the hand's fingertips do, for a hand longer than 185 mm too."""
+    rig, palm = default_rig(), default_palm_pose()
+    for length in (185.0, 240.0):
+        hand = HandModel(length)
+        reach = np.linalg.norm(hand.fingertips(np.zeros(20)), axis=1).max()  # the stretched hand, from the wrist
+        near, far = Pipeline(rig, palm, hand=hand).stereo.depth_range
+        assert near <= palm.t[2] - reach and far >= palm.t[2] + reach
+    assert Pipeline(rig, palm).stereo.depth_range == pytest.approx((palm.t[2] - 0.22, palm.t[2] + 0.22))

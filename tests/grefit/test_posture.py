@@ -51,6 +51,20 @@ def test_psom_stage_accuracy_against_fk(hand):
     assert np.all(res.residual < 2.0)
 
 
+@pytest.mark.parametrize("length", [150.0, 230.0])
+def test_psom_stage_scales_with_the_hand(length):
+    """Another hand size: its own PSOMs, its own fingertips; the error scales with the hand."""
+    small = HandModel(length)
+    hp = HandPosture(small)
+    angles = random_test_postures(300, 12, small)
+    tips = small.fingertips(angles)
+    res = hp.solve(tips)
+    err = 1000.0 * np.linalg.norm(res.tips_hand - tips, axis=2)
+    assert err.mean() < 0.3 * length / 185.0 and err.max() < 2.0 * length / 185.0
+    assert small.within_limits(res.angles_deg).all() and small.is_coupled(res.angles_deg).all()
+    assert res.found.all()
+
+
 def test_chebyshev_beats_equidistant(hand):
     angles = random_test_postures(300, 5, hand)
     tips = hand.fingertips(angles)

@@ -236,3 +236,25 @@ def test_a_window_outside_the_image_is_refused(renderer):
     for bad in [(700, 0, 10, 10), (0, 0, 0, 5), "big"]:
         with pytest.raises(ValueError, match="window"):
             renderer.render(np.zeros(20), rig, "left", palm, window=bad)
+
+
+@pytest.mark.parametrize("length", [150.0, 230.0])
+def test_rendered_fingertip_within_half_a_pixel_for_other_hand_sizes(length):
+    hand = HandModel(length)
+    renderer = Renderer(hand=hand)
+    rig = default_rig()
+    a = np.zeros(20)
+    a[4] = -4.0  # the index finger points straight up
+    R = np.diag([1.0, -1.0, -1.0])
+    palm = PalmPose(R, np.array([0.03, 0.0, 0.35]) - R @ hand.fingertips(a)[1])
+    tip = palm.apply(hand.fingertips(a)[1])
+    for view in ("left", "right"):
+        out = renderer.render(a, rig, view, palm)
+        assert np.linalg.norm(tip_apex(out.ids, INDEX_DISTAL_ID) - rig.project(tip[None], view)[0]) < 0.5
+    b = np.zeros(20)
+    b[5] = 90.0  # pointing at the camera: the tip's pixel shows the tip at its depth
+    palm = default_palm_pose()
+    tip = palm.apply(hand.fingertips(b)[1])
+    out = renderer.render(b, rig, "left", palm)
+    u, v = np.rint(rig.project(tip[None], "left")[0]).astype(int)
+    assert out.ids[v, u] == INDEX_DISTAL_ID and out.depth[v, u] == pytest.approx(tip[2], abs=1e-4)

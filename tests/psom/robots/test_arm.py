@@ -184,3 +184,45 @@ def test_mode_goal_rejects_bad_input():
         arm.mode_goal("angle", joint=1)
     with pytest.raises(ValueError, match="outside"):
         arm.mode_goal("angle", joint=3, angle_deg=120)
+
+
+def test_changed_constants_are_followed_everywhere(monkeypatch):
+    """Other link lengths, joint ranges and path: nothing derived may stay at the default arm's values."""
+    links = (0.25, 0.40, 0.32, 0.18)
+    ranges = np.array([[-40.0, 40.0], [10.0, 100.0], [0.0, 110.0], [0.0, 100.0]])
+    monkeypatch.setattr(arm, "LINKS_M", links)
+    monkeypatch.setattr(arm, "JOINT_RANGES_DEG", ranges)
+    monkeypatch.setattr(arm, "PATH_CENTER", (0.55, 0.0, 0.30))
+    assert arm.REACH_M == pytest.approx(0.90)
+    np.testing.assert_allclose(arm.LIMITS, np.radians(ranges))
+    np.testing.assert_allclose(arm.HOME, np.radians(ranges).mean(axis=1))
+    T = np.random.default_rng(3).uniform(arm.LIMITS[:, 0], arm.LIMITS[:, 1], (20, 4))
+    for t in T[:5]:  # the baseline's own kinematics
+        tip, J = arm._tip_and_jacobian(t)
+        np.testing.assert_allclose(tip, arm.forward(t), atol=1e-12)
+        np.testing.assert_allclose(J, arm.jacobian(t), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(arm.joint_points(T), axis=1), axis=2), np.tile(links, (20, 1)))
+    net = arm.build_psom()
+    np.testing.assert_allclose(net.box[0], arm.LIMITS[:, 0], atol=1e-12)
+    np.testing.assert_allclose(net.box[1], arm.LIMITS[:, 1], atol=1e-12)
+    path = arm.elliptical_path(24)
+    np.testing.assert_allclose(path.mean(axis=0), (0.55, 0.0, 0.30), atol=1e-12)
+    S = arm.self_motion(path[0])
+    S = S[~np.isnan(S[:, 0])]
+    assert len(S) and np.all((S >= arm.LIMITS[:, 0] - 1e-12) & (S <= arm.LIMITS[:, 1] + 1e-12))
+    np.testing.assert_allclose(arm.forward(S), np.broadcast_to(path[0], S.shape[:1] + (3,)), atol=1e-9)
+    with pytest.raises(ValueError, match="110"):
+        arm.mode_goal("angle", joint=3, angle_deg=115.0)
+    arm.mode_goal("angle", joint=3, angle_deg=105.0)
+    report, tracks, p = arm.experiment(modes=("lazy", "flat"), schedules=("decay",), n_points=24)
+    np.testing.assert_allclose(p, path)
+    assert report["arm"]["links"] == list(links) and report["arm"]["joint_ranges_deg"] == ranges.tolist()
+    assert report["arm"]["reach"] == pytest.approx(0.90) and report["path"]["center"] == [0.55, 0.0, 0.30]
+    for row in report["modes"]:
+        assert row["reach"] == pytest.approx(0.90) and row["mean_position_error_fraction"] < 0.005
+    for row in report["baseline"]:
+        assert row["max_position_error"] < 1e-4
+    for tr in tracks.values():
+        assert np.all((tr.theta >= arm.LIMITS[:, 0] - 1e-9) & (tr.theta <= arm.LIMITS[:, 1] + 1e-9))
+    monkeypatch.undo()
+    assert arm.REACH_M == pytest.approx(0.85) and np.allclose(arm.HOME, np.radians([0.0, 50.0, 50.0, 50.0]))

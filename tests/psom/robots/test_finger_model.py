@@ -147,3 +147,60 @@ def test_7d_embedding_and_benchmark_network():
     res = net.complete(x, F.IK_WEIGHTS_7D)
     err = np.linalg.norm(F.tip(res.x[:, :3]) - r, axis=1)
     assert err.mean() < 0.3 and err.max() < 1.0
+
+
+def test_changed_constants_are_followed_everywhere(monkeypatch):
+    """README: change F.KAPPA / F.JOINT_RANGES_DEG / the proportions; nothing derived may stay stale."""
+    import psom.robots.finger_eval as E
+
+    ws0, links0 = F.workspace_length(), F.LINKS_MM
+    ranges = np.array([[-10.0, 10.0], [10.0, 80.0], [5.0, 60.0]])
+    monkeypatch.setattr(F, "JOINT_RANGES_DEG", ranges)
+    lo, hi = ranges[:, 0], ranges[:, 1]
+    # pistons: c = 0 at the (new) lower limits, the stroke from there, invertible
+    assert [c.theta_min for c in F.CYLINDERS] == lo.tolist()
+    np.testing.assert_allclose(F.pistons(lo), 0.0, atol=1e-12)
+    T = F.random_test_set(50, seed=4)
+    assert np.all((T >= lo) & (T <= hi))
+    np.testing.assert_allclose(F.joints_from_pistons(F.pistons(T)), T, atol=1e-9)
+    np.testing.assert_allclose(F.finger_embedding_7d(T)[:, 6], F.pistons(T)[:, 2])
+    # node axes, training set, search box, test sets, benchmark queries
+    axes, W = F.training_set(3)
+    assert [a[0] for a in axes] == lo.tolist() and [a[-1] for a in axes] == hi.tolist()
+    np.testing.assert_allclose(W[0, 0, 0, F.PISTONS], 0.0, atol=1e-12)
+    net = F.build_psom(3, "chebyshev")
+    assert np.all(net.box[0] <= lo - 0.1 * (hi - lo) + 1e-9) and np.all(net.box[1] >= hi + 0.1 * (hi - lo) - 1e-9)
+    G = F.grid_test_set(4)
+    assert np.allclose(G.min(0), lo) and np.allclose(G.max(0), hi)
+    _, th = F.ik_queries(60, np.random.default_rng(1))
+    assert np.all((th >= lo) & (th <= hi))
+    # the workspace length follows without cache_clear()
+    R = F.tip(F.grid_test_set(12))
+    d = np.sqrt(((R[:, None] - R[None]) ** 2).sum(-1)).max()
+    ws = F.workspace_length()
+    assert d <= ws + 1e-9 and ws < d + 1.0 and abs(ws - ws0) > 5.0
+    assert E.evaluate_psom(3, with_multiway=False)["workspace_mm"] == ws
+    # the coupling
+    monkeypatch.setattr(F, "KAPPA", 0.5)
+    l1, l2, l3 = F.LINKS_MM
+    np.testing.assert_allclose(F.tip(np.array([0.0, 10.0, 60.0])),
+                               [l1 * np.cos(D10) + l2 * np.cos(D10 + D60) + l3 * np.cos(D10 + 1.5 * D60), 0.0,
+                                -(l1 * np.sin(D10) + l2 * np.sin(D10 + D60) + l3 * np.sin(D10 + 1.5 * D60))], atol=1e-9)
+    assert F.workspace_length() != ws
+    # the proportions: LINKS_MM is derived from them; an assignment overrides until deleted
+    monkeypatch.setattr(F, "SCALE", 1.0)
+    monkeypatch.setattr(F, "HAND_LENGTH_MM", 200.0)
+    assert np.allclose(F.LINKS_MM, [200.0 * f for f in F.INDEX_FRACTIONS])
+    np.testing.assert_allclose(F.tip(np.zeros(3)), [200.0 * sum(F.INDEX_FRACTIONS), 0, 0])
+    try:
+        F.LINKS_MM = (50.0, 30.0, 20.0)
+        np.testing.assert_allclose(F.tip(np.zeros(3)), [100.0, 0.0, 0.0], atol=1e-12)
+    finally:
+        del F.LINKS_MM
+    np.testing.assert_allclose(F.tip(np.zeros(3)), [200.0 * sum(F.INDEX_FRACTIONS), 0, 0])
+    monkeypatch.undo()
+    assert F.LINKS_MM == links0 and F.workspace_length() == ws0
+    assert [c.theta_min for c in F.CYLINDERS] == [-15.0, 0.0, 0.0]
+
+
+D10, D60 = np.radians(10.0), np.radians(60.0)
