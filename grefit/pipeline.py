@@ -112,6 +112,12 @@ class LabelsDetector:
     path : labels.json of ``grefit synth``
     start : int
         Frame number of the first image it will be given.
+
+    Attributes
+    ----------
+    hand_length_mm : float or None
+        The hand length the labels record (``grefit synth --hand-length``;
+        None in labels written before it was recorded).
     """
 
     def __init__(self, path, start=0):
@@ -129,6 +135,8 @@ class LabelsDetector:
             self.xy_right = np.array([f["pixels_right"] for f in frames], dtype=float).reshape(-1, 5, 2) if right else None
             self.visible_right = (np.array([f["visible_right"] for f in frames], dtype=bool).reshape(-1, 5)
                                   if right else None)
+            L = doc.get("hand_length_mm")
+            self.hand_length_mm = None if L is None else float(L)
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{path}: not a grefit synth labels file ({type(e).__name__}: {e})") from None
         self.i = int(start)

@@ -180,7 +180,20 @@ def fingertip_visibility(tips_view, pixels, ids, depth, tol_m=0.004, radius_px=1
     return vis
 
 
-def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, rng=None):
+def _renderer_for(rig, renderer, hand):
+    """``renderer``, or a new one of ``rig``'s size for ``hand``; ValueError where the two hands differ."""
+    from .render import Renderer
+
+    if renderer is None:
+        return Renderer(*rig.image_size, hand=hand)
+    if hand is not None and hand is not renderer.hand and \
+            not np.isclose(float(hand.hand_length_mm), float(renderer.hand.hand_length_mm)):
+        raise ValueError(f"the renderer draws a {renderer.hand.hand_length_mm:g} mm hand, "
+                         f"but hand is {hand.hand_length_mm:g} mm")
+    return renderer
+
+
+def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, rng=None, hand=None):
     """Render both views and the label; returns :class:`~grefit.render.RenderOutput` objects.
 
     Parameters
@@ -194,6 +207,10 @@ def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, r
         Reused if given (one is created, with the process's shared GL context, otherwise).
     rng : numpy.random.Generator, optional
         Sensor-noise source.
+    hand : HandModel, optional
+        The hand rendered and labelled.  Default: the renderer's hand (the
+        185 mm hand for a new renderer).  With both ``renderer`` and ``hand``
+        given, their hand lengths must agree (``ValueError`` otherwise).
 
     Returns
     -------
@@ -201,9 +218,7 @@ def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, r
     label : dict
         See :func:`render_stereo`.
     """
-    from .render import Renderer
-
-    renderer = renderer or Renderer(*rig.image_size)
+    renderer = _renderer_for(rig, renderer, hand)
     angles = np.asarray(angles_deg, dtype=float).reshape(N_JOINTS)
     left = renderer.render(angles, rig, "left", palm_pose, style, rng=rng)
     right = renderer.render(angles, rig, "right", palm_pose, style, rng=rng)
@@ -225,7 +240,7 @@ def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, r
     return left, right, label
 
 
-def render_stereo(angles_deg, rig, palm_pose, style=None, renderer=None, rng=None):
+def render_stereo(angles_deg, rig, palm_pose, style=None, renderer=None, rng=None, hand=None):
     """Render a stereo pair with its ground truth.
 
     Parameters
@@ -238,6 +253,9 @@ def render_stereo(angles_deg, rig, palm_pose, style=None, renderer=None, rng=Non
     style : RenderStyle, optional
     renderer : Renderer, optional
     rng : numpy.random.Generator, optional
+    hand : HandModel, optional
+        The hand rendered and labelled (default: the renderer's, else the
+        185 mm hand; see :func:`render_stereo_views`).
 
     Returns
     -------
@@ -249,7 +267,7 @@ def render_stereo(angles_deg, rig, palm_pose, style=None, renderer=None, rng=Non
         ``visible``, ``visible_right`` (5,) bool; ``palm_pose``
         ``{"R": (3, 3), "t": (3,)}`` hand -> left camera.
     """
-    left, right, label = render_stereo_views(angles_deg, rig, palm_pose, style, renderer, rng)
+    left, right, label = render_stereo_views(angles_deg, rig, palm_pose, style, renderer, rng, hand=hand)
     return left.rgb, right.rgb, label
 
 

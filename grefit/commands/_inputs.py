@@ -15,6 +15,32 @@ from psom._cli import UsageError
 from ..hand import JOINT_NAMES, N_JOINTS, HandModel
 
 
+#: the hand lengths (mm) ``--hand-length`` accepts: wrist crease to the middle fingertip, a small child's
+#: hand to well beyond the largest adult's (the default 185 mm is :class:`~grefit.hand.HandModel`'s)
+HAND_LENGTH_RANGE_MM = (100.0, 300.0)
+DEFAULT_HAND_LENGTH_MM = 185.0
+
+
+def add_hand_length_argument(p, what="the hand"):
+    """Add ``--hand-length MM`` (default 185, the :class:`~grefit.hand.HandModel` default) to parser ``p``."""
+    lo, hi = HAND_LENGTH_RANGE_MM
+    p.add_argument("--hand-length", type=float, default=DEFAULT_HAND_LENGTH_MM, metavar="MM",
+                   help=f"length of {what}, wrist crease to the middle fingertip, mm ({lo:g}..{hi:g}; default "
+                        f"{DEFAULT_HAND_LENGTH_MM:g}); the segments scale with it")
+
+
+def hand_from_args(args):
+    """The :class:`~grefit.hand.HandModel` of ``args.hand_length``; UsageError outside :data:`HAND_LENGTH_RANGE_MM`."""
+    L = float(getattr(args, "hand_length", DEFAULT_HAND_LENGTH_MM))
+    lo, hi = HAND_LENGTH_RANGE_MM
+    if not np.isfinite(L) or L <= 0:
+        raise UsageError(f"--hand-length must be a finite, positive number of millimetres, got {L:g}")
+    if not lo <= L <= hi:
+        raise UsageError(f"--hand-length must lie in {lo:g}..{hi:g} mm (wrist crease to the middle fingertip), "
+                         f"got {L:g}")
+    return HandModel(L)
+
+
 def load_rig(path=None):
     """The rig at ``path`` (default ``data/rig.yaml``); bad files raise UsageError."""
     from ..rig import DEFAULT_RIG_PATH, StereoRig

@@ -7,7 +7,8 @@ pixels and compares with the ground truth (:mod:`grefit.evaluation`).
 ``fingertip_mean_mm fingertip_max_mm angle_mean_deg angle_max_deg
 psom_stage_mean_mm psom_stage_max_mm detection_mean_px visible_fraction
 frames_per_second`` plus counts, ``all_visible``, ``with_hidden`` (postures
-with hidden fingertips, reported apart) and ``per_finger``.
+with hidden fingertips, reported apart), ``per_finger`` and ``hand_length_mm``
+(the hand rendered, whose PSOMs recover it: ``--hand-length``, default 185).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import sys
 from psom._cli import UsageError, check_seed
 
 from ..stereo import DEFAULT_STEREO_MODE, STEREO_MODES
+from ._inputs import DEFAULT_HAND_LENGTH_MM, add_hand_length_argument, hand_from_args
 
 
 def add_arguments(p):
@@ -36,6 +38,7 @@ def add_arguments(p):
                    help="disparity source: tips = the detector's tips in both views, triangulated; template = "
                         "template matching round the left tip along the epipolar line (default %(default)s)")
     p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="render background")
+    add_hand_length_argument(p, "the hand rendered and reconstructed (its PSOMs and limits)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -44,11 +47,17 @@ def _fmt(v, unit=""):
     return "n/a" if v is None else f"{v:.3f}{unit}"
 
 
+def _hand_note(s):
+    """``, hand L mm`` for a hand other than the default one (the default's line stays as it was)."""
+    L = s.get("hand_length_mm")
+    return "" if L is None or L == DEFAULT_HAND_LENGTH_MM else f", hand {L:g} mm"
+
+
 def format_summary(s):
     """A short human-readable table of an evaluation summary."""
     lines = [
         f"postures {s['n_postures']} ({s['mode']}{', refine ' + str(s['refine']) if s.get('refine') else ''}, "
-        f"detector {s['detector']}), tips visible in both views "
+        f"detector {s['detector']}{_hand_note(s)}), tips visible in both views "
         f"{s['n_visible_tips']}/{s['n_tips']} ({_fmt(s['visible_fraction'])}), measured {s['n_measured']}, missed {s['n_missed']}",
         f"fingertip error   mean {_fmt(s['fingertip_mean_mm'], ' mm')}   max {_fmt(s['fingertip_max_mm'], ' mm')}",
         f"angle error       mean {_fmt(s['angle_mean_deg'], ' deg')}   max {_fmt(s['angle_max_deg'], ' deg')}",
@@ -66,16 +75,15 @@ def run(args):
     import numpy as np
 
     from ..evaluation import evaluate_postures, random_test_postures
-    from ..hand import HandModel
     from ..render import RenderError, RenderStyle
     from ._inputs import check_stereo_rig, load_palm_pose, load_postures_json, load_rig, note_detector_size
 
     check_seed(args.seed)
+    hand = hand_from_args(args)
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
     if not args.mono:
         check_stereo_rig(rig, args.rig)
     note_detector_size(rig, args.detector)
-    hand = HandModel()
     if args.refine < 0:
         raise UsageError(f"--refine must not be negative, got {args.refine}")
     if args.refine and args.mono:
@@ -101,6 +109,7 @@ def run(args):
         raise UsageError(f"detector: {e}") from None
     except RenderError as e:
         raise UsageError(str(e)) from None
+    summary["hand_length_mm"] = hand.hand_length_mm
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

@@ -6,21 +6,19 @@ import json
 
 from psom._cli import UsageError
 
+from ._inputs import add_hand_length_argument, hand_from_args
+
 
 def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print joints, limits and segment lengths as JSON")
-    p.add_argument("--hand-length", type=float, default=185.0, metavar="MM", help="hand length in mm (default 185)")
+    add_hand_length_argument(p, "the hand described (and exported)")
     p.add_argument("--export", metavar="MESH", help="also write the posed mesh (.glb or .obj)")
     p.add_argument("--gesture", default="open", metavar="NAME", help="posture of the exported mesh (default open)")
     p.add_argument("--force", action="store_true", help="overwrite an existing --export file")
 
 
 def run(args):
-    from ..hand import HandModel
-
-    if not (args.hand_length > 0):
-        raise UsageError(f"--hand-length must be positive, got {args.hand_length:g}")
-    hand = HandModel(args.hand_length)
+    hand = hand_from_args(args)
     desc = hand.describe()
     if args.export:
         _export(args, hand)

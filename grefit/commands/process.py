@@ -15,6 +15,11 @@ Every output is written to a temporary file and renamed into place at the
 end; existing outputs are not overwritten without ``--force``.  Progress is
 checkpointed in ``DIR/.partial`` (chunks of results plus the tracking state):
 the same command run again after an interruption resumes where it stopped.
+
+``--hand-length MM`` (default 185) is the length of the hand in the video:
+the finger PSOMs, the posture limits, the reconstruction render and the
+resume key use that hand, and ``summary.json`` records it as
+``hand_length_mm``.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import numpy as np
 from psom._cli import UsageError
 
 from ..stereo import DEFAULT_STEREO_MODE, STEREO_MODES
+from ._inputs import DEFAULT_HAND_LENGTH_MM, add_hand_length_argument, hand_from_args
 
 OUTPUTS = ("angles.csv", "fingertips.csv", "summary.json")
 VIDEO = "reconstruction.mp4"
@@ -63,6 +69,7 @@ def add_arguments(p):
     p.add_argument("--stereo", choices=STEREO_MODES, default=DEFAULT_STEREO_MODE,
                    help="disparity source: tips = the detector's tips in both views, triangulated; template = "
                         "template matching round the left tip along the epipolar line (default %(default)s)")
+    add_hand_length_argument(p, "the hand in the video (its finger PSOMs, limits and rendered reconstruction)")
     p.add_argument("--batch", type=int, default=32, metavar="N", help="frames per batch (default 32)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -91,6 +98,7 @@ def prepare(args):
 
     if args.batch < 1:
         raise UsageError(f"--batch must be positive, got {args.batch}")
+    hand = hand_from_args(args)
     if args.refine < 0:
         raise UsageError(f"--refine must not be negative, got {args.refine}")
     if args.refine and args.mono:
@@ -135,6 +143,7 @@ def prepare(args):
         "refine": int(args.refine),
         "right_check": not args.no_right_check,
         "stereo": "mono" if args.mono else args.stereo,
+        "hand_length_mm": hand.hand_length_mm,
     }
     return rig, palm, reader, out, outputs, key
 
@@ -152,9 +161,12 @@ class Checkpoint:
 
     def matches(self):
         try:
-            return json.loads((self.dir / "key.json").read_text()) == self.key
+            stored = json.loads((self.dir / "key.json").read_text())
         except (OSError, ValueError):
             return False
+        if isinstance(stored, dict):  # a run checkpointed before --hand-length existed used the default hand
+            stored.setdefault("hand_length_mm", DEFAULT_HAND_LENGTH_MM)
+        return stored == self.key
 
     def exists(self):
         return self.dir.exists()
@@ -241,8 +253,8 @@ def write_outputs(out, rows, summary, hand, extra_files=()):
         raise
 
 
-def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=True):
-    """The left input (tips marked) beside the rendered reconstruction, written atomically to ``path``."""
+def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=True, hand=None):
+    """The left input (tips marked) beside the rendered reconstruction (of ``hand``, default 185 mm) at ``path``."""
     import cv2
 
     from ..render import Renderer
@@ -250,7 +262,7 @@ def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=
     from ..video import VideoSink
 
     w, h = rig.image_size
-    renderer = Renderer(w, h)
+    renderer = Renderer(w, h, hand=hand)
     it = zip(read_left_frames(left_video, side_by_side), rows["angles_deg"], rows["found"], rows["frames"])
     if progress:
         from tqdm import tqdm
@@ -290,6 +302,7 @@ def build_summary(args, key, rows, times, reader, hand):
         "refine": key["refine"],
         "right_check": key["right_check"],
         "stereo": key["stereo"],
+        "hand_length_mm": hand.hand_length_mm,
         "n_frames": int(n),
         "video_fps": reader.fps,
         "frames_without_hand": no_hand,
@@ -307,7 +320,6 @@ def build_summary(args, key, rows, times, reader, hand):
 # -- the command ----------------------------------------------------------------
 
 def run(args):
-    from ..hand import HandModel
     from ..pipeline import LabelsDetector, Pipeline, load_detector
     from ..stereo_video import VideoError
     from ._inputs import make_out_dir
@@ -324,7 +336,7 @@ def run(args):
             gl_context()
         except RenderError as e:
             raise UsageError(str(e)) from None
-    hand = HandModel()
+    hand = hand_from_args(args)
     pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono, refine=args.refine,
                     right_check=not args.no_right_check, stereo_mode=args.stereo)
     make_out_dir(out)
@@ -343,6 +355,7 @@ def run(args):
             pipe.detector = LabelsDetector(args.labels, start=start)
         except ValueError as e:
             raise UsageError(str(e)) from None
+        _note_labels_hand(args, pipe.detector, hand)
     if resumed is not None and not args.quiet:
         print(f"resuming at frame {start} ({ckpt.dir})")
     rows = {k: [resumed[k]] if resumed is not None else [] for k in Checkpoint.FIELDS}
@@ -413,7 +426,8 @@ def run(args):
         vid = ckpt.dir / VIDEO
         if not vid.exists():
             t0 = time.perf_counter()
-            render_video(vid, args.left, args.side_by_side, all_rows, rig, palm, reader.fps, progress=not args.quiet)
+            render_video(vid, args.left, args.side_by_side, all_rows, rig, palm, reader.fps, progress=not args.quiet,
+                         hand=hand)
             times["render_s"] = time.perf_counter() - t0
         extra.append((vid, VIDEO))
     summary = build_summary(args, key, all_rows, times, reader, hand)
@@ -427,6 +441,16 @@ def run(args):
     if not args.quiet:
         print(f"wrote {len(all_rows['frames'])} frames to {out}/ ({', '.join(summary['outputs'])})")
     return 0
+
+
+def _note_labels_hand(args, labels, hand):
+    """A note on stderr where ``--labels`` were rendered with another hand length than ``--hand-length``."""
+    import sys
+
+    L = labels.hand_length_mm
+    if L is not None and not np.isclose(L, hand.hand_length_mm):
+        print(f"note: {args.labels} was rendered with a {L:g} mm hand, but --hand-length is "
+              f"{hand.hand_length_mm:g} mm: expect large errors (pass --hand-length {L:g})", file=sys.stderr)
 
 
 def _open(args, start):

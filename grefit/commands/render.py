@@ -3,7 +3,8 @@
 ``--view left|right`` renders through that camera of the rig; ``orbit``
 through the left camera while the hand turns once about its own long axis
 (through the palm centre) over the clip: an offline look at a reconstruction
-from all sides.
+from all sides.  ``--hand-length`` sets the size of the hand drawn (default
+185 mm; the joint limits the CSV is checked against do not depend on it).
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import numpy as np
 
 from psom._cli import UsageError
 
+from ._inputs import add_hand_length_argument, hand_from_args
+
 
 def add_arguments(p):
     p.add_argument("angles", metavar="ANGLES.csv", help="CSV: a frame column and the 20 joint-angle columns (degrees)")
@@ -21,6 +24,7 @@ def add_arguments(p):
     p.add_argument("--out", required=True, metavar="VIDEO.mp4", help="output video (mp4v)")
     p.add_argument("--view", choices=("left", "right", "orbit"), default="left", help="camera (default left)")
     p.add_argument("--fps", type=float, default=30.0, metavar="F", help="frame rate (default 30)")
+    add_hand_length_argument(p, "the hand drawn")
     p.add_argument("--palm", metavar="PALM.json", help="palm pose hand -> left camera (default data/palm_pose.json)")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
 
@@ -44,16 +48,17 @@ def run(args):
 
     if not (0 < args.fps <= 1000):
         raise UsageError(f"--fps must lie in (0, 1000], got {args.fps:g}")
+    hand = hand_from_args(args)
     out = Path(args.out)
     if out.suffix.lower() != ".mp4":
         raise UsageError(f"--out must end in .mp4, got {out.name!r}")
     if not out.parent.is_dir():
         raise UsageError(f"folder does not exist: {out.parent}")
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
-    _, angles = load_angles_csv(args.angles)
+    _, angles = load_angles_csv(args.angles, hand)
     check_writable([out], args.force)
     try:
-        renderer = Renderer(*rig.image_size)
+        renderer = Renderer(*rig.image_size, hand=hand)
     except RenderError as e:
         raise UsageError(str(e)) from None
     n = len(angles)

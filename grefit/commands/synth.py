@@ -2,7 +2,9 @@
 
 Writes ``left.mp4``, ``right.mp4`` (mp4v), ``rig.yaml`` (the rig used) and
 ``labels.json`` (:func:`grefit.synth.render_stereo` labels, one per frame),
-each atomically; existing files are kept unless ``--force``.
+each atomically; existing files are kept unless ``--force``.  ``--hand-length``
+sets the rendered hand's size (default 185 mm); labels.json records it as
+``hand_length_mm``.
 
 The videos are mp4v at OpenCV's fixed bit rate (about 0.5 bit per pixel,
 not adjustable through ``cv2.VideoWriter``): on the plain background the
@@ -19,6 +21,8 @@ import numpy as np
 
 from psom._cli import UsageError, check_seed
 
+from ._inputs import add_hand_length_argument, hand_from_args
+
 OUTPUTS = ("left.mp4", "right.mp4", "rig.yaml", "labels.json")
 
 
@@ -31,6 +35,7 @@ def add_arguments(p):
     p.add_argument("--postures", metavar="POSTURES.json",
                    help="JSON list of {joint name: degrees} objects, one frame each (missing joints are 0)")
     p.add_argument("--fps", type=float, default=30.0, metavar="F", help="frame rate (default 30)")
+    add_hand_length_argument(p, "the rendered hand (recorded in labels.json)")
     p.add_argument("--palm", metavar="PALM.json", help="palm pose hand -> left camera (default data/palm_pose.json)")
     p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="background (default plain)")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="sensor noise sigma, 8-bit units (default 0)")
@@ -38,12 +43,12 @@ def add_arguments(p):
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
 
 
-def _postures(args):
+def _postures(args, hand):
     from ..synth import smooth_trajectory
     from ._inputs import load_postures_json
 
     if args.postures:
-        angles = load_postures_json(args.postures)
+        angles = load_postures_json(args.postures, hand)
         if args.frames is not None and args.frames != len(angles):  # the file decides: one frame per posture
             raise UsageError(f"--frames {args.frames} does not match the {len(angles)} posture(s) of {args.postures} "
                              "(one frame per posture; leave --frames out)")
@@ -51,7 +56,7 @@ def _postures(args):
     n = 60 if args.frames is None else args.frames
     if n <= 0:
         raise UsageError(f"--frames must be positive, got {n}")
-    return smooth_trajectory(n, np.random.default_rng(args.seed), fps=args.fps)
+    return smooth_trajectory(n, np.random.default_rng(args.seed), fps=args.fps, hand=hand)
 
 
 def run(args):
@@ -65,6 +70,7 @@ def run(args):
     from ._inputs import check_writable, load_palm_pose, load_rig, make_out_dir
 
     check_seed(args.seed)
+    hand = hand_from_args(args)
     if not (0 < args.fps <= 1000):
         raise UsageError(f"--fps must lie in (0, 1000], got {args.fps:g}")
     if args.noise < 0 or args.blur < 0:
@@ -76,13 +82,13 @@ def run(args):
     if rig.width % 2 or rig.height % 2:  # OpenCV's mp4v writer would cut the frames to another size than the rig's
         raise UsageError(f"rig: {args.rig or 'data/rig.yaml'}: the image size is {rig.width}x{rig.height}, but mp4v "
                          f"video holds only even widths and heights")
-    angles = _postures(args)
+    angles = _postures(args, hand)
     check_writable([out / name for name in OUTPUTS], args.force)
     make_out_dir(out)
     style = RenderStyle(background=args.background, noise_sigma=args.noise, blur_sigma=args.blur, seed=args.seed)
     rng = np.random.default_rng(args.seed + 1)
     try:
-        renderer = Renderer(*rig.image_size)
+        renderer = Renderer(*rig.image_size, hand=hand)
     except RenderError as e:
         raise UsageError(str(e)) from None
     labels = []
@@ -91,7 +97,7 @@ def run(args):
                 VideoSink(out / "right.mp4", args.fps, rig.image_size) as right:
             for i, a in enumerate(tqdm(angles, desc="synth", unit="frame", mininterval=0.5,
                                        disable=getattr(args, "quiet", False))):
-                lrgb, rrgb, label = render_stereo(a, rig, palm, style, renderer, rng)
+                lrgb, rrgb, label = render_stereo(a, rig, palm, style, renderer, rng, hand=hand)
                 left.write(lrgb)
                 right.write(rrgb)
                 labels.append(label_to_json(label, frame=i))
@@ -109,6 +115,7 @@ def run(args):
         "fingers": list(FINGERS),
         "units": {"angles": "degrees", "lengths": "metres, left camera frame unless noted", "pixels": "OpenCV (u, v)"},
         "fingertip": "far end of the distal segment on its axis (its surface pole), grefit.hand",
+        "hand_length_mm": hand.hand_length_mm,
         "frames": labels,
     }
     text = json.dumps(doc, separators=(",", ":"))
