@@ -39,7 +39,16 @@ demo: venv
 	$(VENV)/bin/grefit demo
 
 figures: venv
-	$(VPY) tools/make_figures.py
+	$(VPY) tools/render_stereo_figure.py
+	$(VPY) tools/make_reconstruction_figure.py
+	$(VPY) tools/arm_figures.py
+	$(VPY) tools/finger_figures.py
+
+bench: venv
+	$(VPY) tools/bench_psom.py
+	$(VPY) tools/bench_render.py
+	$(VPY) tools/bench_posture.py
+	$(VPY) tools/bench_pipeline.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

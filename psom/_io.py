@@ -65,6 +65,9 @@ def atomic_file(path):
     try:
         with os.fdopen(fd, "wb") as f:
             yield f
+        umask = os.umask(0)  # mkstemp makes the file private (0600): give it the mode a plain open() would
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

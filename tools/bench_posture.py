@@ -48,7 +48,7 @@ def run(n, seed, batch):
             ang = np.concatenate([o.angles_deg for o in out])
             e = 1000.0 * np.linalg.norm(got - tips, axis=2)
             rows.append({
-                "nodes": kind, "search": name if search else f"default {SEARCH}",
+                "nodes": kind, "search": name if search else "default", "search_settings": search or SEARCH,
                 "fingertip_mean_mm": float(e.mean()), "fingertip_max_mm": float(e.max()),
                 "angle_mean_deg": float(np.abs(ang - angles).mean()), "build_ms": 1000 * t_build,
                 "ms_per_frame": 1000 * t / n,

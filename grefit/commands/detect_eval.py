@@ -50,7 +50,8 @@ def run(args):
     w, h = report["image_size"]
     print(f"fingertip detection on {report['n_frames']} held-out renders ({w}x{h}, seed {report['seed']}), "
           "errors in pixels on visible tips")
-    cols = ("mean_px", "median_px", "p95_px", "max_px", "miss_rate", "ms_per_frame", "ms_per_frame_batch16")
+    cols = ("mean_px", "median_px", "p95_px", "max_px", "miss_rate", "false_tip_rate", "hand_accuracy",
+            "ms_per_frame", "ms_per_frame_batch16")
     print(f"{'detector':<10}" + "".join(f"{c:>22}" for c in cols))
     for r in report["detectors"]:
         cells = "".join(f"{'-' if r[c] is None else r[c]:>22}" for c in cols)

@@ -36,7 +36,8 @@ def add_arguments(p):
                    help="with --stereo template: skip the right-view check of the matches")
     p.add_argument("--stereo", choices=STEREO_MODES, default=DEFAULT_STEREO_MODE,
                    help="disparity source: tips = the detector's tips in both views, triangulated; template = "
-                        "template matching round the left tip along the epipolar line (default %(default)s)")
+                        "template matching round the left tip along the epipolar line; fused = both, weighed in "
+                        "one PSOM query per finger (default %(default)s)")
     p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="render background")
     add_hand_length_argument(p, "the hand rendered and reconstructed (its PSOMs and limits)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -68,7 +68,8 @@ def add_arguments(p):
                         "passes on the right images; a little faster, more false matches)")
     p.add_argument("--stereo", choices=STEREO_MODES, default=DEFAULT_STEREO_MODE,
                    help="disparity source: tips = the detector's tips in both views, triangulated; template = "
-                        "template matching round the left tip along the epipolar line (default %(default)s)")
+                        "template matching round the left tip along the epipolar line; fused = both, weighed in "
+                        "one PSOM query per finger (default %(default)s)")
     add_hand_length_argument(p, "the hand in the video (its finger PSOMs, limits and rendered reconstruction)")
     p.add_argument("--batch", type=int, default=32, metavar="N", help="frames per batch (default 32)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -38,6 +38,7 @@ def add_arguments(p):
     add_hand_length_argument(p, "the rendered hand (recorded in labels.json)")
     p.add_argument("--palm", metavar="PALM.json", help="palm pose hand -> left camera (default data/palm_pose.json)")
     p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="background (default plain)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="sensor noise sigma, 8-bit units (default 0)")
     p.add_argument("--blur", type=float, default=0.0, metavar="SIGMA", help="blur sigma, pixels (default 0)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")

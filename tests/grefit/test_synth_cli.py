@@ -134,3 +134,10 @@ def test_palm_behind_the_camera_and_negative_seed_are_refused(tmp_path, capsys):
     assert main(["synth", str(tmp_path / "o"), "--frames", "2", "--seed", "-1"]) == 2
     assert "--seed" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_synth_quiet_has_no_progress_bar(tmp_path, capsys):
+    assert main(["synth", str(tmp_path / "a"), "--frames", "2"]) == 0
+    assert "synth" in capsys.readouterr().err  # the bar
+    assert main(["synth", str(tmp_path / "b"), "--frames", "2", "--quiet"]) == 0
+    assert "synth:" not in capsys.readouterr().err

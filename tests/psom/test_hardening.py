@@ -242,3 +242,14 @@ def test_argparse_errors_are_one_line(capsys, argv):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert "error:" in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_saved_files_get_the_mode_of_a_plain_open(tmp_path):
+    import os
+    import stat
+
+    net = psom.PSOM([np.linspace(0, 1, 3)], np.arange(6.0).reshape(3, 2))
+    net.save(tmp_path / "net.npz")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(tmp_path / "net.npz").st_mode) == 0o666 & ~umask
