@@ -58,6 +58,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._arrays import float_array
+
 __all__ = [
     "FINGERS",
     "JOINT_NAMES",
@@ -165,6 +167,16 @@ def _frame(R, p):
     return T
 
 
+def _angles(angles_deg, name="angles_deg"):
+    """(..., 20) finite degrees as a float array; ValueError / TypeError naming ``name`` otherwise."""
+    a = float_array(angles_deg, name, "degrees")
+    if a.ndim == 0 or a.shape[-1] != N_JOINTS:
+        raise ValueError(f"{name} must have shape (..., {N_JOINTS}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} holds NaN or inf")
+    return a
+
+
 class HandModel:
     """A kinematic right hand scaled from its length.
 
@@ -188,7 +200,10 @@ class HandModel:
     """
 
     def __init__(self, hand_length_mm=185.0):
-        L = float(hand_length_mm)
+        try:
+            L = float(hand_length_mm)
+        except (TypeError, ValueError):
+            raise TypeError(f"hand_length_mm must be a number of millimetres, got {hand_length_mm!r}") from None
         if not np.isfinite(L) or L <= 0:
             raise ValueError(f"hand_length_mm must be positive, got {hand_length_mm!r}")
         self.hand_length_mm = L
@@ -231,17 +246,14 @@ class HandModel:
         return _frame(np.stack([x, y, z], axis=1), origin)
 
     # -- angle utilities ---------------------------------------------------
-    def _as_batch(self, angles_deg, n=N_JOINTS):
-        try:
-            a = np.asarray(angles_deg, dtype=float)
-        except (TypeError, ValueError):
-            raise TypeError("angles_deg must be an array of numbers") from None
-        if a.shape[-1:] != (n,):
-            raise ValueError(f"expected angles of shape ({n},) or (B, {n}), got {a.shape}")
+    def _as_batch(self, angles_deg, n=N_JOINTS, name="angles_deg"):
+        a = float_array(angles_deg, name, "degrees")
+        if a.ndim not in (1, 2) or a.shape[-1] != n:
+            raise ValueError(f"{name} must have shape ({n},) or (B, {n}), got {a.shape}")
         if not np.all(np.isfinite(a)):
-            raise ValueError("angles_deg holds NaN or inf")
+            raise ValueError(f"{name} holds NaN or inf")
         single = a.ndim == 1
-        return np.atleast_2d(a).reshape(-1, n), single, a.shape[:-1]
+        return np.atleast_2d(a), single, a.shape[:-1]
 
     def clip(self, angles_deg):
         """Clip angles to the joint limits.
@@ -256,12 +268,12 @@ class HandModel:
         ndarray, shape (..., 20)
             Angles within :attr:`limits_deg`.
         """
-        a = np.asarray(angles_deg, dtype=float)
+        a = _angles(angles_deg)
         return np.clip(a, self.limits_deg[:, 0], self.limits_deg[:, 1])
 
     def within_limits(self, angles_deg, tol_deg=1e-9):
         """(..., 20) degrees -> (...,) bool: every joint within its limits."""
-        a = np.asarray(angles_deg, dtype=float)
+        a = _angles(angles_deg)
         lo, hi = self.limits_deg[:, 0] - tol_deg, self.limits_deg[:, 1] + tol_deg
         return np.all((a >= lo) & (a <= hi), axis=-1)
 
@@ -278,9 +290,7 @@ class HandModel:
         ndarray, shape (..., 20)
             Coupled angles (the coupled joints clipped to their limits).
         """
-        a = np.array(angles_deg, dtype=float, copy=True)
-        if a.shape[-1] != N_JOINTS:
-            raise ValueError(f"expected angles of shape (..., 20), got {a.shape}")
+        a = np.array(_angles(angles_deg), dtype=float, copy=True)
         a[..., 3] = THUMB_IP_PER_MCP * a[..., 2]
         for d in range(1, 5):
             a[..., 4 * d + 3] = DIP_PER_PIP * a[..., 4 * d + 2]
@@ -290,7 +300,7 @@ class HandModel:
 
     def is_coupled(self, angles_deg, tol_deg=1e-6):
         """(..., 20) degrees -> (...,) bool: the coupling holds within ``tol_deg``."""
-        a = np.asarray(angles_deg, dtype=float)
+        a = _angles(angles_deg)
         return np.all(np.abs(self.couple(a) - a) <= tol_deg, axis=-1)
 
     def angles_from_dict(self, mapping):
@@ -354,7 +364,7 @@ class HandModel:
         """
         if finger not in FINGERS:
             raise ValueError(f"unknown finger {finger!r}; expected one of {', '.join(FINGERS)}")
-        a, single, _ = self._as_batch(angles4_deg, 4)
+        a, single, _ = self._as_batch(angles4_deg, 4, "angles4_deg")
         tip = self._digit_chain(finger, a)[1]
         return tip[0] if single else tip
 

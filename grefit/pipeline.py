@@ -439,10 +439,35 @@ class Pipeline:
         with single_threaded():
             return self._process(frames, lefts, rights, detections, warm, right_detections)
 
+    def _check_images(self, images, name):
+        """``images`` as a (B, H, W, 3) uint8 array of the rig's size; ValueError naming ``name`` otherwise."""
+        try:
+            a = np.asarray(images)
+        except ValueError:
+            raise ValueError(f"{name} must be a (B, H, W, 3) uint8 array, got a list of images of different sizes") from None
+        if a.ndim != 4 or a.shape[-1] != 3:
+            raise ValueError(f"{name} must have shape (B, H, W, 3) (a batch of RGB images), got {a.shape}")
+        if a.dtype != np.uint8:
+            raise ValueError(f"{name} must be uint8 images, got {a.dtype}")
+        if (a.shape[2], a.shape[1]) != tuple(self.rig.image_size):
+            raise ValueError(f"{name} are {a.shape[2]}x{a.shape[1]} but the rig is "
+                             f"{self.rig.image_size[0]}x{self.rig.image_size[1]}")
+        return a
+
     def _process(self, frames, lefts, rights, detections, warm, right_detections):
-        lefts = np.asarray(lefts)
+        lefts = self._check_images(lefts, "lefts")
         B = lefts.shape[0]
-        frames = np.asarray(frames).reshape(B)
+        frames = np.asarray(frames)
+        if frames.ndim > 1 or frames.size != B:
+            raise ValueError(f"frames must have shape (B,) = ({B},), one number per image, got {frames.shape}")
+        frames = frames.reshape(B)
+        if not self.mono and rights is not None:
+            rights = self._check_images(rights, "rights")
+            if rights.shape[0] != B:
+                raise ValueError(f"lefts and rights must hold as many images, got {B} and {rights.shape[0]}")
+        for name, d in (("detections", detections), ("right_detections", right_detections)):
+            if d is not None:
+                _check_detections(d, B, name)
         t0 = time.perf_counter()
         if self.two_view and rights is None:
             raise ValueError("stereo mode needs the right images")
@@ -457,6 +482,9 @@ class Pipeline:
                 and right_detections is None and hasattr(self.detector, "detect_right")):
             right_detections = self.detector.detect_right(np.asarray(rights))
         t1 = time.perf_counter()
+        if B == 0:  # nothing to measure: empty results, the tracker's state unchanged
+            return FrameResults(frames, np.zeros((0, 20)), np.zeros((0, 5, 3)), np.zeros((0, 5)), np.zeros((0, 5), bool),
+                                np.zeros(0, bool), np.zeros((0, 5, 3)), np.zeros((0, 5, 2)), np.zeros((0, 5)))
         xy = np.asarray(detections.xy, dtype=float).reshape(B, 5, 2)
         det_conf = np.asarray(detections.confidence, dtype=float).reshape(B, 5)
         hand_seen = np.asarray(detections.hand, dtype=bool).reshape(B)
@@ -526,6 +554,18 @@ class Pipeline:
         self.times.refine += t_ref
         self.times.frames += B
         return FrameResults(frames, res.angles_deg, tips_cam, conf, found, hand_seen, measured, xy, res.residual)
+
+
+def _check_detections(d, B, name):
+    """``d`` must be Detections-like for B frames: xy (B, 5, 2), confidence (B, 5), hand (B,)."""
+    try:
+        shapes = tuple(np.shape(getattr(d, k)) for k in ("xy", "confidence", "hand"))
+    except AttributeError:
+        raise TypeError(f"{name} must be grefit.detect.Detections (xy, confidence, hand), "
+                        f"got {type(d).__name__}") from None
+    if shapes != ((B, 5, 2), (B, 5), (B,)):
+        raise ValueError(f"{name} must hold {B} frames (xy (B, 5, 2), confidence (B, 5), hand (B,)) like the images, "
+                         f"got xy {shapes[0]}, confidence {shapes[1]}, hand {shapes[2]}")
 
 
 def _tip_window(p_model, mask, image_size, half=REFINE_HALF):

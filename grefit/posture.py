@@ -419,13 +419,15 @@ class HandPosture:
         B = meas.shape[0]
         ok = np.all(np.isfinite(meas), axis=2)
         if found is not None:
-            ok &= np.broadcast_to(np.asarray(found, dtype=bool).reshape((-1, 5)), (B, 5))
+            ok &= _like(found, B, (5,), "found", bool)
         if s0 is not None:
-            s0 = np.broadcast_to(np.asarray(s0, dtype=float).reshape((-1, 5, 3)), (B, 5, 3))
+            s0 = _like(s0, B, (5, 3), "s0")
         if prev_angles is None:
             prev = np.broadcast_to(self.rest_angles(), (B, 20)).copy()
         else:
-            prev = np.broadcast_to(np.asarray(prev_angles, dtype=float).reshape((-1, 20)), (B, 20)).copy()
+            prev = _like(prev_angles, B, (20,), "prev_angles").copy()
+            if not np.all(np.isfinite(prev)):
+                raise ValueError("prev_angles holds NaN or inf")
         d = self.d
         angles = prev.copy()
         s_out = np.full((B, 5, 3), np.nan)
@@ -615,3 +617,15 @@ def _batch(a, shape, name):
     if x.ndim == len(shape) + 1 and x.shape[1:] == shape:
         return x, False
     raise ValueError(f"{name} must have shape {shape} or (B, {', '.join(map(str, shape))}), got {x.shape}")
+
+
+def _like(a, B, shape, name, dtype=float):
+    """An optional per-frame argument of shape ``shape`` or (B, *shape) broadcast to (B, *shape)."""
+    try:
+        x = np.asarray(a, dtype=dtype)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of numbers") from None
+    if x.shape not in (shape, (1,) + shape, (B,) + shape):
+        raise ValueError(f"{name} must have shape {shape} or (B, {', '.join(map(str, shape))}) with B = {B}, "
+                         f"got {x.shape}")
+    return np.broadcast_to(x, (B,) + shape)

@@ -272,9 +272,15 @@ class Renderer:
     """
 
     def __init__(self, width=640, height=480, hand=None):
-        self.size = (int(width), int(height))
+        from .rig import _image_size
+
+        self.size = _image_size((width, height), "width, height")
         self.hand = hand or HandModel()
         self.ctx = gl_context()
+        # the largest framebuffer the GL offers (Mesa's llvmpipe: 16384)
+        info = self.ctx.info
+        self.max_size = int(min(info.get("GL_MAX_RENDERBUFFER_SIZE", 16384), *info.get("GL_MAX_VIEWPORT_DIMS", (16384,))))
+        self._check_size(self.size, "width, height")
         self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         pos, nrm, seg, faces = mesh_arrays(self.hand)
         self.n_triangles = len(faces)
@@ -289,6 +295,11 @@ class Renderer:
         self._backgrounds = {}
 
     # -- low level ------------------------------------------------------------
+    def _check_size(self, size, name):
+        if max(size) > self.max_size:
+            raise ValueError(f"{name} {size[0]}x{size[1]} is larger than this OpenGL can render "
+                             f"({self.max_size} pixels on a side)")
+
     def _canvas(self, size):
         if size not in self._canvases:
             self._canvases[size] = _Canvas(self.ctx, size)
@@ -383,14 +394,29 @@ class Renderer:
         -------
         RenderOutput
         """
-        style = style or RenderStyle()
-        size = tuple(int(v) for v in (image_size or self.size))
-        K = np.asarray(K, dtype=np.float64)
-        frames = np.asarray(cam_from_hand, dtype=float) @ self.hand.forward(angles_deg)[0]
-        D = np.zeros(5) if D is None else np.asarray(D, dtype=np.float64).ravel()
+        from ._arrays import float_array
+        from .rig import _image_size
+
+        style = RenderStyle() if style is None else style
+        if not isinstance(style, RenderStyle):
+            raise TypeError(f"style must be a RenderStyle or None, got {type(style).__name__}")
+        size = self.size if image_size is None else _image_size(image_size)
+        self._check_size(size, "image_size")
+        K = float_array(K, "K")
+        M = float_array(cam_from_hand, "cam_from_hand")
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+            raise ValueError(f"K must be a finite (3, 3) camera matrix, got shape {K.shape}")
+        if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+            raise ValueError(f"cam_from_hand must be a finite (4, 4) transform, got shape {M.shape}")
+        a = self.hand._as_batch(angles_deg)[0]
+        if a.shape[0] != 1:
+            raise ValueError(f"angles_deg must have shape (20,): one posture per render, got {np.shape(angles_deg)}")
+        frames = M @ self.hand.forward(a)[0]
+        D = np.zeros(5) if D is None else float_array(D, "D").ravel()
         x0, y0, x1, y1 = _window_box(window, size)
         if np.any(D != 0):  # the distortion remap needs the whole canvas: render it all, keep the window
             Kc, csize, mx, my = self._distortion_map(K, D, size)
+            self._check_size(csize, "the undistorted canvas of image_size")
             rgb, z, ids = self._raster(frames, Kc, csize, style, depth)
             rgb = cv2.remap(rgb, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             z = None if z is None else _remap_depth(z, ids, mx, my)
@@ -431,10 +457,14 @@ class Renderer:
         RenderOutput
             Images of size ``rig.image_size`` (or of the window).
         """
-        if palm_pose is None:
-            from .rig import default_palm_pose
+        from .rig import PalmPose, StereoRig, default_palm_pose
 
+        if not isinstance(rig, StereoRig):
+            raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
+        if palm_pose is None:
             palm_pose = default_palm_pose()
+        elif not isinstance(palm_pose, PalmPose):
+            raise TypeError(f"palm_pose must be a grefit.rig.PalmPose or None, got {type(palm_pose).__name__}")
         R, t = rig.extrinsics(view)
         view_from_left = np.eye(4)
         view_from_left[:3, :3], view_from_left[:3, 3] = R, t

@@ -25,6 +25,8 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from ._arrays import float_array
+
 __all__ = [
     "StereoRig",
     "Rectification",
@@ -109,10 +111,25 @@ class Rectification(NamedTuple):
 
 def _points3(points):
     """``points`` as an (N, 3) float array; ValueError naming ``points_left_cam`` for other shapes."""
-    P = np.asarray(points, dtype=np.float64)
-    if P.ndim == 0 or P.shape[-1] != 3:
-        raise ValueError(f"points_left_cam must have shape (N, 3), got {P.shape}")
+    P = float_array(points, "points_left_cam")
+    if P.ndim not in (1, 2) or P.shape[-1] != 3:
+        raise ValueError(f"points_left_cam must have shape (N, 3) (or (3,) for one point), got {P.shape}")
     return P.reshape(-1, 3)
+
+
+def _image_size(image_size, name="image_size"):
+    """``(width, height)`` as two positive ints; ``ValueError`` naming ``name`` otherwise."""
+    try:
+        w, h = image_size
+        if isinstance(w, (str, bytes)) or isinstance(h, (str, bytes)):
+            raise TypeError
+        w_f, h_f = float(w), float(h)
+        wi, hi = int(w_f), int(h_f)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be (width, height) in pixels, got {image_size!r}") from None
+    if wi != w_f or hi != h_f or wi <= 0 or hi <= 0:
+        raise ValueError(f"{name} must be two positive whole numbers of pixels, got {image_size!r}")
+    return wi, hi
 
 
 class StereoRig:
@@ -148,15 +165,12 @@ class StereoRig:
                 raise ValueError(f"{name} is not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
         if not np.linalg.norm(self.T) > 1e-6:
             raise ValueError(f"T is zero: the two cameras coincide, a stereo rig needs a baseline (got {self.T.tolist()})")
-        w, h = (int(v) for v in image_size)
-        if w <= 0 or h <= 0:
-            raise ValueError(f"image_size must be positive, got {image_size!r}")
-        self.image_size = (w, h)
+        self.image_size = _image_size(image_size)
         self._rect = None
 
     @staticmethod
     def _mat(a, shape, name):
-        a = np.asarray(a, dtype=np.float64)
+        a = float_array(a, name)
         if a.size != int(np.prod(shape)):
             raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
         a = a.reshape(shape)
@@ -166,7 +180,7 @@ class StereoRig:
 
     @staticmethod
     def _dist(d, name):
-        d = np.asarray(d, dtype=np.float64).ravel()
+        d = float_array(d, name).ravel()
         if d.size not in (4, 5, 8, 12, 14):
             raise ValueError(f"{name} must have 4, 5, 8, 12 or 14 coefficients, got {d.size}")
         if not np.all(np.isfinite(d)):
@@ -380,8 +394,15 @@ class PalmPose:
     """
 
     def __init__(self, R, t):
-        self.R = np.asarray(R, dtype=np.float64).reshape(3, 3)
-        self.t = np.asarray(t, dtype=np.float64).reshape(3)
+        self.R = float_array(R, "PalmPose.R")
+        self.t = float_array(t, "PalmPose.t")
+        if self.R.size != 9:
+            raise ValueError(f"PalmPose.R must have shape (3, 3), got {self.R.shape}")
+        if self.t.size != 3:
+            raise ValueError(f"PalmPose.t must have shape (3,), got {self.t.shape}")
+        self.R, self.t = self.R.reshape(3, 3), self.t.reshape(3)
+        if not np.all(np.isfinite(self.R)):
+            raise ValueError("PalmPose.R has non-finite entries")
         if not np.allclose(self.R @ self.R.T, np.eye(3), atol=1e-6) or np.linalg.det(self.R) < 0:
             raise ValueError("PalmPose.R is not a rotation matrix")
         if not np.all(np.isfinite(self.t)):
@@ -397,7 +418,9 @@ class PalmPose:
 
     def apply(self, points_hand):
         """Hand-frame points (..., 3) -> left-camera points (..., 3), metres."""
-        P = np.asarray(points_hand, dtype=np.float64)
+        P = float_array(points_hand, "points_hand")
+        if P.ndim == 0 or P.shape[-1] != 3:
+            raise ValueError(f"points_hand must have shape (..., 3), got {P.shape}")
         return P @ self.R.T + self.t
 
     def perturbed(self, rng, rot_deg=10.0, shift_m=0.02):

@@ -125,6 +125,25 @@ def depth_range_for(palm_pose, reach=0.22, near=0.08):
     return max(near, z - reach), z + reach
 
 
+def _float(a, name):
+    """``a`` as a float64 array; ``TypeError`` naming ``name`` for non-numbers."""
+    try:
+        x = np.asarray(a)
+    except ValueError:
+        raise TypeError(f"{name} must be an array of numbers, got a ragged sequence") from None
+    if x.dtype.kind not in "biuf":
+        raise TypeError(f"{name} must be an array of numbers, got dtype {x.dtype}")
+    return x.astype(np.float64, copy=False)
+
+
+def _per_tip(a, B, nt, name, dtype=bool):
+    """A per-tip array of shape (n,) or (B, n) broadcast to (B, n); ``ValueError`` naming ``name`` otherwise."""
+    x = np.asarray(a, dtype=dtype)
+    if x.shape not in ((nt,), (B, nt)):
+        raise ValueError(f"{name} must have shape (n,) or (B, n) = ({B}, {nt}), got {x.shape}")
+    return np.broadcast_to(x, (B, nt))
+
+
 class TipStereo:
     """Local disparity measurement at given left-image points.
 
@@ -164,6 +183,10 @@ class TipStereo:
     def __init__(self, rig, half=5, depth_range=(0.15, 1.5), lr_tol=1.0, min_score=0.6,
                  color_sigma=30.0, inset=4.0, lk_iter=4, min_texture=2.0, near_margin=0.0, fallback_half=3,
                  min_uniqueness=0.05):
+        from .rig import StereoRig
+
+        if not isinstance(rig, StereoRig):
+            raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
         self.rig = rig
         self.rect = rig.rectify()
         P1, P2 = self.rect.P1, self.rect.P2
@@ -174,8 +197,11 @@ class TipStereo:
         self.half = int(half)
         if self.half < 2:
             raise ValueError(f"half must be >= 2, got {half!r}")
-        zmin, zmax = (float(v) for v in depth_range)
-        if not 0 < zmin < zmax:
+        try:
+            zmin, zmax = (float(v) for v in depth_range)
+        except (TypeError, ValueError):
+            raise ValueError(f"depth_range must be (near, far) in metres, got {depth_range!r}") from None
+        if not 0 < zmin < zmax < np.inf:
             raise ValueError(f"depth_range must be 0 < near < far, got {depth_range!r}")
         self.depth_range = (zmin, zmax)
         self.d_lo = int(np.floor(max(0.0, self.fB / zmax + self.doff))) - 2
@@ -273,19 +299,20 @@ class TipStereo:
             ``lr_error`` holds the row disagreement (pixels), ``score`` is NaN
             and ``confidence`` is 1 where ``ok``.
         """
-        lp = np.asarray(left_px, dtype=np.float64)
-        rp = np.asarray(right_px, dtype=np.float64)
+        lp = _float(left_px, "left_px")
+        rp = _float(right_px, "right_px")
         if lp.shape != rp.shape or lp.shape[-1:] != (2,) or lp.ndim not in (2, 3):
             raise ValueError(f"left_px and right_px must both have shape (n, 2) or (B, n, 2), "
                              f"got {lp.shape} and {rp.shape}")
         if not epipolar_px > 0:
             raise ValueError(f"epipolar_px must be positive, got {epipolar_px!r}")
         B = 1 if lp.ndim == 2 else lp.shape[0]
-        lp, rp = lp.reshape(B, -1, 2), rp.reshape(B, -1, 2)
+        if lp.ndim == 2:
+            lp, rp = lp[None], rp[None]
         nt = lp.shape[1]
         sel = np.all(np.isfinite(lp), axis=2) & np.all(np.isfinite(rp), axis=2)
         if valid is not None:
-            sel &= np.broadcast_to(np.asarray(valid, dtype=bool).reshape(B, -1), (B, nt))
+            sel &= _per_tip(valid, B, nt, "valid", dtype=bool)
         out = StereoMeasurement(np.full((B, nt, 3), np.nan), np.full((B, nt), np.nan), np.full((B, nt), np.nan),
                                 np.full((B, nt), np.nan), np.zeros((B, nt), bool), np.zeros((B, nt)),
                                 np.full((B, nt, 2), np.nan))
@@ -335,19 +362,28 @@ class TipStereo:
             L, Rimg = L[None], Rimg[None]
         if L.shape != Rimg.shape or L.ndim != 4 or L.shape[-1] != 3:
             raise ValueError(f"left and right must be matching (H, W, 3) or (B, H, W, 3) images, got {L.shape} and {Rimg.shape}")
+        if L.dtype != np.uint8 or Rimg.dtype != np.uint8:
+            raise ValueError(f"left_rgb and right_rgb must be uint8 images, got {L.dtype} and {Rimg.dtype}")
         if (L.shape[2], L.shape[1]) != (self.width, self.height):
             raise ValueError(f"images are {L.shape[2]}x{L.shape[1]} but the rig is {self.width}x{self.height}")
         B = L.shape[0]
-        tips = np.asarray(tips_left_px, dtype=np.float64).reshape(B, -1, 2)
+        tips = _float(tips_left_px, "tips_left_px")
+        if tips.ndim == 2 and B == 1:
+            tips = tips[None]
+        if tips.ndim != 3 or tips.shape[0] != B or tips.shape[2] != 2:
+            raise ValueError(f"tips_left_px must have shape (n, 2) for one pair or (B, n, 2) = ({B}, n, 2) "
+                             f"for {B} pairs, got {tips.shape}")
         nt = tips.shape[1]
         sel = np.all(np.isfinite(tips), axis=2)
         if valid is not None:
-            sel &= np.broadcast_to(np.asarray(valid, dtype=bool).reshape(B, -1), (B, nt))
+            sel &= _per_tip(valid, B, nt, "valid", dtype=bool)
         rect = np.full((B, nt, 2), np.nan)
         rect[sel] = self.rectify_points(tips[sel])
         inward = None
         if inward_px is not None:
-            inw = np.asarray(inward_px, dtype=np.float64)
+            inw = _float(inward_px, "inward_px")
+            if inw.shape not in ((2,), (B, 2), (B, nt, 2)):
+                raise ValueError(f"inward_px must have shape (2,), (B, 2) or (B, n, 2) = ({B}, {nt}, 2), got {inw.shape}")
             inw = np.broadcast_to(inw.reshape((1, 1, 2) if inw.size == 2 else (B, -1, 2)), (B, nt, 2))
             inward = np.full((B, nt, 2), np.nan)
             inward[sel] = self.rectify_points(inw[sel])
@@ -362,8 +398,8 @@ class TipStereo:
             return out
         limits = None
         if disparity_range is not None:
-            dr = np.asarray(disparity_range, dtype=np.float64)
-            if dr.size != B * nt * 2:
+            dr = _float(disparity_range, "disparity_range")
+            if dr.shape not in ((B, nt, 2),) + (((nt, 2),) if B == 1 else ()):
                 raise ValueError(f"disparity_range must have shape (B, n, 2) = ({B}, {nt}, 2), got {dr.shape}")
             limits = dr.reshape(B, nt, 2)[bidx, tidx]
         d, score, lr, conf, ok = self._match(L, Rimg, bidx, xi[bidx, tidx], yi[bidx, tidx],

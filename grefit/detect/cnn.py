@@ -366,8 +366,11 @@ class CNNDetector:
     def _detect(self, images, fine_passes):
         if self.threads:
             torch.set_num_threads(self.threads)
-        imgs = as_batch(images)
+        # the crops of the mid (2 MID_CROP image pixels) and fine (CROP) stages must fit in the image
+        imgs = as_batch(images, min_size=CROP if self.mid is None else 2 * MID_CROP)
         b, h, w, _ = imgs.shape
+        if b == 0:
+            return Detections(xy=np.zeros((0, N_TIPS, 2)), confidence=np.zeros((0, N_TIPS)), hand=np.zeros(0, bool))
         heat, cls = self.coarse(_to_tensor(shrink(imgs, self.coarse.down)))
         cell = soft_argmax(heat) if self.coarse_radius is None else local_soft_argmax(heat, self.coarse_radius)
         xy = coarse_to_full(cell).numpy().astype(np.float64)  # (B, 5, 2)

@@ -38,13 +38,25 @@ class Detections:
         return len(self.hand)
 
 
-def as_batch(images):
-    """``(H, W, 3)`` or ``(B, H, W, 3)`` uint8 RGB -> contiguous ``(B, H, W, 3)`` uint8."""
-    a = np.asarray(images)
+def as_batch(images, min_size=1):
+    """``(H, W, 3)`` or ``(B, H, W, 3)`` uint8 RGB -> contiguous ``(B, H, W, 3)`` uint8.
+
+    ``ValueError`` naming ``images`` for other shapes or dtypes and for images
+    smaller than ``min_size`` pixels on a side (where the detector's crops
+    would not fit).
+    """
+    try:
+        a = np.asarray(images)
+    except ValueError:  # a ragged list: images of different sizes
+        raise ValueError("images must be one (H, W, 3) image or a batch of images of one size, "
+                         "got a list of arrays of different shapes") from None
     if a.ndim == 3:
         a = a[None]
     if a.ndim != 4 or a.shape[-1] != 3:
         raise ValueError(f"images must be (H, W, 3) or (B, H, W, 3) RGB, got shape {a.shape}")
     if a.dtype != np.uint8:
         raise ValueError(f"images must be uint8, got {a.dtype}")
+    h, w = a.shape[1:3]
+    if min(h, w) < min_size:
+        raise ValueError(f"images must be at least {min_size}x{min_size} pixels, got {w}x{h}")
     return np.ascontiguousarray(a)

@@ -130,8 +130,10 @@ class LLMDetector:
 
     def detect(self, images):
         """Fingertips in ``images`` ((H, W, 3) or (B, H, W, 3) uint8 RGB) -> :class:`Detections`."""
-        imgs = as_batch(images)
+        imgs = as_batch(images, min_size=2 * L1_CROP)  # the level-1 crops fit in the image
         b, h, w, _ = imgs.shape
+        if b == 0:
+            return Detections(xy=np.zeros((0, N_TIPS, 2)), confidence=np.zeros((0, N_TIPS)), hand=np.zeros(0, bool))
         greys = np.stack([_grey(im) for im in imgs])
         half = np.stack([cv2.resize(g, (w // 2, h // 2), interpolation=cv2.INTER_AREA) for g in greys])
         small = [cv2.resize(g, (w // L0_DOWN, h // L0_DOWN), interpolation=cv2.INTER_AREA) for g in greys]

@@ -1,0 +1,270 @@
+"""Bad input to the grefit library API: a clear ValueError / TypeError naming the argument, never a silent wrong answer."""
+
+import numpy as np
+import pytest
+
+from grefit.detect.common import Detections, as_batch
+from grefit.hand import HandModel
+from grefit.rig import PalmPose, StereoRig, default_palm_pose, default_rig
+
+HAND = HandModel()
+
+
+# -- grefit.hand ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["fingertips", "forward", "keypoints"])
+def test_hand_fk_refuses_3d_batches_instead_of_flattening(method):
+    # (2, 3, 20) came back as 6 postures, the batch shape lost
+    with pytest.raises(ValueError, match=r"angles_deg must have shape \(20,\) or \(B, 20\), got \(2, 3, 20\)"):
+        getattr(HAND, method)(np.zeros((2, 3, 20)))
+    with pytest.raises(ValueError, match="angles4_deg"):
+        HAND.finger_tip("index", np.zeros((2, 3, 4)))
+
+
+@pytest.mark.parametrize("bad", [["1"] * 20, np.zeros(20, complex), np.array([None] * 20)])
+def test_hand_refuses_strings_complex_and_objects(bad):
+    # ["1", ...] was parsed as numbers, complex angles lost their imaginary part with only a warning
+    for method in ("fingertips", "clip", "couple", "within_limits"):
+        with pytest.raises(TypeError, match="angles_deg must be an array of numbers"):
+            getattr(HAND, method)(bad)
+
+
+@pytest.mark.parametrize("method", ["clip", "couple", "within_limits", "is_coupled"])
+def test_hand_angle_utilities_check_shape_and_nan(method):
+    m = getattr(HAND, method)
+    for bad in (np.zeros(19), np.zeros((2, 21)), 0.0):  # clip(0.0) broadcast to a (20,) answer
+        with pytest.raises(ValueError, match=r"angles_deg must have shape \(\.\.\., 20\)"):
+            m(bad)
+    with pytest.raises(ValueError, match="angles_deg holds NaN"):
+        m(np.full(20, np.nan))
+    # valid input: single and batch answers agree
+    a = np.random.default_rng(0).uniform(-10, 100, (3, 20))
+    np.testing.assert_array_equal(np.asarray(m(a))[1], m(a[1]))
+
+
+def test_hand_length_must_be_a_number():
+    with pytest.raises(TypeError, match="hand_length_mm"):
+        HandModel("abc")
+    with pytest.raises(TypeError, match="hand_length_mm"):
+        HandModel(None)
+
+
+# -- grefit.rig -----------------------------------------------------------------------------------------------
+
+
+def _rig_args(**kw):
+    r = default_rig()
+    d = dict(K1=r.K1, D1=r.D1, K2=r.K2, D2=r.D2, R=r.R, T=r.T, image_size=r.image_size)
+    d.update(kw)
+    return d
+
+
+@pytest.mark.parametrize("size", ["640x480", None, (640, 480, 3), (640.5, 480), (np.inf, 480), (0, 480), ("640", 480)])
+def test_rig_image_size_is_checked(size):
+    # "640x480" and (640, 480, 3) died unpacking, inf in int(), and 640.5 was cut to 640
+    with pytest.raises(ValueError, match="image_size"):
+        StereoRig(**_rig_args(image_size=size))
+    assert StereoRig(**_rig_args(image_size=(640.0, 480))).image_size == (640, 480)
+
+
+@pytest.mark.parametrize("name", ["K1", "D2", "R", "T"])
+def test_rig_matrices_must_be_numbers(name):
+    with pytest.raises(TypeError, match=f"{name} must be an array of numbers"):
+        StereoRig(**_rig_args(**{name: "abc"}))
+    with pytest.raises(TypeError, match=name):
+        StereoRig(**_rig_args(**{name: None}))
+
+
+def test_project_refuses_3d_point_arrays():
+    rig = default_rig()
+    P = np.array([[0.0, 0.0, 0.4], [0.01, 0.02, 0.5]])
+    with pytest.raises(ValueError, match=r"points_left_cam must have shape \(N, 3\)"):
+        rig.project(np.stack([P, P]))  # was flattened to (4, 2)
+    with pytest.raises(TypeError, match="points_left_cam"):
+        rig.project("abc")
+    assert rig.project(P[0]).shape == (1, 2)
+    np.testing.assert_array_equal(rig.project(P)[1], rig.project(P[1])[0])
+
+
+def test_palm_pose_inputs_are_named():
+    with pytest.raises(ValueError, match=r"PalmPose.R must have shape \(3, 3\)"):
+        PalmPose(np.eye(2), np.zeros(3))
+    with pytest.raises(ValueError, match=r"PalmPose.t must have shape \(3,\)"):
+        PalmPose(np.eye(3), np.zeros(2))
+    with pytest.raises(TypeError, match="PalmPose.R"):
+        PalmPose("abc", np.zeros(3))
+    with pytest.raises(ValueError, match="PalmPose.R has non-finite"):
+        PalmPose(np.full((3, 3), np.nan), np.zeros(3))
+    with pytest.raises(ValueError, match="points_hand"):
+        default_palm_pose().apply(np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="palm pose needs"):
+        PalmPose.from_dict({"R": "abc", "t": [0, 0, 0]})
+
+
+# -- grefit.detect --------------------------------------------------------------------------------------------
+
+
+def test_as_batch_names_images():
+    img = np.zeros((480, 640, 3), np.uint8)
+    with pytest.raises(ValueError, match="images must be one .* of one size"):
+        as_batch([img, img[:10]])
+    with pytest.raises(ValueError, match=r"images must be at least 96x96 pixels, got 0x0"):
+        as_batch(img[:0, :0], min_size=96)
+    assert as_batch(img[:, ::-1]).flags.c_contiguous and as_batch([img, img]).shape == (2, 480, 640, 3)
+
+
+@pytest.fixture(scope="module")
+def detectors():
+    from grefit.detect import CNNDetector, LLMDetector
+
+    return {"cnn": CNNDetector.load(), "llm": LLMDetector.load()}
+
+
+@pytest.mark.parametrize("which", ["cnn", "llm"])
+def test_detectors_small_and_empty_input(detectors, which):
+    det = detectors[which]
+    # an empty batch: empty Detections (the LLM died in np.stack)
+    d = det.detect(np.zeros((0, 480, 640, 3), np.uint8))
+    assert d.xy.shape == (0, 5, 2) and d.confidence.shape == (0, 5) and d.hand.shape == (0,)
+    # images the crops do not fit in: a named error, not an OpenCV assertion or a broadcast error
+    for shape in ((0, 0, 3), (1, 1, 3), (40, 60, 3)):
+        with pytest.raises(ValueError, match="images must be at least"):
+            det.detect(np.zeros(shape, np.uint8))
+
+
+# -- grefit.render --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    from grefit.render import Renderer
+
+    return Renderer()
+
+
+def test_render_one_posture_and_typed_arguments(renderer):
+    rig = default_rig()
+    with pytest.raises(ValueError, match=r"angles_deg must have shape \(20,\): one posture"):
+        renderer.render(np.zeros((2, 20)), rig)  # rendered the first posture only
+    with pytest.raises(TypeError, match="rig must be a grefit.rig.StereoRig"):
+        renderer.render(np.zeros(20), "data/rig.yaml")
+    with pytest.raises(TypeError, match="palm_pose must be"):
+        renderer.render(np.zeros(20), rig, palm_pose=np.eye(4))
+    with pytest.raises(TypeError, match="style must be"):
+        renderer.render(np.zeros(20), rig, style="noise")
+
+
+def test_render_sizes_are_checked(renderer):
+    from grefit.render import Renderer
+
+    rig = default_rig()
+    K = rig.K1
+    for size in ((0, 0), (-5, 10)):
+        with pytest.raises(ValueError, match="image_size must be two positive"):
+            renderer.render_camera(np.zeros(20), K, np.eye(4), image_size=size)
+    with pytest.raises(ValueError, match=r"image_size 100000x100000 is larger than this OpenGL can render"):
+        renderer.render_camera(np.zeros(20), K, np.eye(4), image_size=(100000, 100000))
+    with pytest.raises(ValueError, match="K must be a finite"):
+        renderer.render_camera(np.zeros(20), np.eye(2), np.eye(4))
+    with pytest.raises(ValueError, match="cam_from_hand must be a finite"):
+        renderer.render_camera(np.zeros(20), K, np.eye(3))
+    with pytest.raises(ValueError, match="width, height"):
+        Renderer(0, 0)
+
+
+# -- grefit.stereo / grefit.posture ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def stereo():
+    from grefit.stereo import TipStereo
+
+    return TipStereo(default_rig())
+
+
+def test_tip_stereo_checks_tips_and_images(stereo):
+    L = np.zeros((4, 480, 640, 3), np.uint8)
+    tips = np.full((4, 5, 2), 300.0)
+    with pytest.raises(ValueError, match=r"tips_left_px must have shape .* \(4, n, 2\)"):
+        stereo.measure(L, L, tips[:2])  # (2, 5, 2) for 4 pairs was reshaped into (4, 2.5, 2) / (4, n, 2)
+    with pytest.raises(ValueError, match="tips_left_px"):
+        stereo.measure(L, L, tips[0, :4])  # (4, 2) for 4 pairs: silently 4 pairs of one tip
+    with pytest.raises(ValueError, match="must be uint8"):
+        stereo.measure(L.astype(float) / 255, L.astype(float) / 255, tips)  # truncated to black
+    with pytest.raises(ValueError, match=r"valid must have shape \(n,\) or \(B, n\)"):
+        stereo.measure(L, L, tips, valid=np.ones(3, bool))
+    with pytest.raises(ValueError, match="inward_px"):
+        stereo.measure(L, L, tips, inward_px=np.ones(3))
+    with pytest.raises(ValueError, match=r"valid must have shape"):
+        stereo.triangulate_pairs(tips, tips, valid=np.ones(3, bool))
+    assert stereo.triangulate_pairs(tips[:0], tips[:0]).points_cam.shape == (0, 5, 3)
+    assert stereo.measure(L[:0], L[:0], tips[:0]).points_cam.shape == (0, 5, 3)
+
+
+def test_tip_stereo_constructor_arguments():
+    from grefit.stereo import TipStereo
+
+    with pytest.raises(TypeError, match="rig must be a grefit.rig.StereoRig"):
+        TipStereo(None)
+    with pytest.raises(ValueError, match="depth_range"):
+        TipStereo(default_rig(), depth_range="ab")
+
+
+@pytest.fixture(scope="module")
+def posture():
+    from grefit.posture import HandPosture
+
+    return HandPosture(HAND, rig=default_rig(), palm_pose=default_palm_pose())
+
+
+def test_solve_optional_arguments_are_checked(posture):
+    tips = HAND.fingertips(np.zeros((4, 20)))
+    for kw, name in ((dict(found=np.ones(3, bool)), "found"), (dict(found=np.ones((2, 5), bool)), "found"),
+                     (dict(prev_angles=np.zeros(19)), "prev_angles"), (dict(prev_angles=np.zeros((2, 20))), "prev_angles"),
+                     (dict(s0=np.zeros(3)), "s0"), (dict(s0=np.zeros((2, 5, 3))), "s0")):
+        with pytest.raises(ValueError, match=f"{name} must have shape"):
+            posture.solve(tips, **kw)
+    with pytest.raises(ValueError, match="prev_angles holds NaN"):
+        posture.solve(tips, prev_angles=np.full(20, np.nan))
+    # the accepted forms still broadcast
+    a = posture.solve(tips, found=np.ones(5, bool), prev_angles=np.zeros(20)).angles_deg
+    np.testing.assert_allclose(a, posture.solve(tips).angles_deg)
+
+
+# -- grefit.pipeline ------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def pipeline(posture):
+    from grefit.pipeline import Pipeline
+
+    return Pipeline(default_rig(), default_palm_pose(), posture=posture, stereo_mode="tips")
+
+
+def _dets(B):
+    return Detections(np.full((B, 5, 2), 300.0), np.ones((B, 5)), np.ones(B, bool))
+
+
+def test_pipeline_checks_batches(pipeline):
+    L = np.zeros((4, 480, 640, 3), np.uint8)
+    with pytest.raises(ValueError, match=r"frames must have shape \(B,\) = \(4,\)"):
+        pipeline.process(np.arange(3), L, L, detections=_dets(4), right_detections=_dets(4), warm=False)
+    with pytest.raises(ValueError, match="lefts and rights must hold as many images, got 4 and 3"):
+        pipeline.process(np.arange(4), L, L[:3], detections=_dets(4), right_detections=_dets(4), warm=False)
+    with pytest.raises(ValueError, match="detections must hold 4 frames"):
+        pipeline.process(np.arange(4), L, L, detections=_dets(3), right_detections=_dets(4), warm=False)
+    with pytest.raises(ValueError, match="right_detections must hold 4 frames"):
+        pipeline.process(np.arange(4), L, L, detections=_dets(4), right_detections=_dets(3), warm=False)
+    with pytest.raises(TypeError, match="detections must be grefit.detect.Detections"):
+        pipeline.process(np.arange(4), L, L, detections=np.zeros((4, 5, 2)), right_detections=_dets(4), warm=False)
+    with pytest.raises(ValueError, match=r"lefts must have shape \(B, H, W, 3\)"):
+        pipeline.process([0], L[0], L[0], detections=_dets(1), right_detections=_dets(1), warm=False)
+    # tips mode triangulated the detections through the 640x480 rig whatever the images' size
+    with pytest.raises(ValueError, match="lefts are 320x240 but the rig is 640x480"):
+        pipeline.process(np.arange(4), L[:, :240, :320], L[:, :240, :320], detections=_dets(4),
+                         right_detections=_dets(4), warm=False)
+    with pytest.raises(ValueError, match="lefts must be uint8"):
+        pipeline.process(np.arange(4), L.astype(float), L, detections=_dets(4), right_detections=_dets(4), warm=False)
+    res = pipeline.process(np.arange(0), L[:0], L[:0], detections=_dets(0), right_detections=_dets(0))
+    assert res.angles_deg.shape == (0, 20) and res.tips_cam.shape == (0, 5, 3) and res.frames.shape == (0,)
