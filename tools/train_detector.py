@@ -23,7 +23,10 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
 os.environ.setdefault("__EGL_VENDOR_LIBRARY_FILENAMES", "/usr/share/glvnd/egl_vendor.d/50_mesa.json")
+
+from grefit.rig import atomic_write  # noqa: E402  (every file it writes: a temporary, renamed into place)
 
 
 def _summary(err):
@@ -83,8 +86,21 @@ def train_cnn(args, ds, train_idx, val_idx, out, report, log):
         log(f"{stage}: val mean {report[stage]['val_mean_px']:.3f} px, p95 {report[stage]['val_p95_px']:.3f} px")
         pool = err
     state = {f"{stage}.{k}": v for stage, net in nets.items() for k, v in net.state_dict().items()}
-    torch.save(state, path)
+    atomic_write(path, lambda tmp: torch.save(state, tmp))
     log(f"wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)")
+
+
+def _check_overwrite(ap, args, out):
+    """Refuse to replace existing weights (the committed ones, by default) unless asked to."""
+    targets = []
+    if args.only in ("all", "cnn") and not args.resume:  # --resume trains the --out CNN further, in place
+        targets.append(os.path.join(out, "detector_cnn.pt"))
+    if args.only in ("all", "llm"):
+        targets.append(os.path.join(out, "detector_llm.npz"))
+    for path in targets:
+        if os.path.exists(path) and not args.force:
+            ap.error(f"{path} exists: use --force to replace it (or --out DIR to train elsewhere"
+                     f"{'' if path.endswith('.npz') else ', or --resume to train it further'})")
 
 
 def main(argv=None):
@@ -110,6 +126,8 @@ def main(argv=None):
     ap.add_argument("--right-fraction", type=float, default=0.5,
                     help="fraction of the scenes rendered through the rig's right camera (default 0.5; "
                          "the cycles before the fifth used 0)")
+    ap.add_argument("--force", action="store_true",
+                    help="replace existing weights in --out (by default the committed ones in data/)")
     ap.add_argument("--lr-scale", type=float, default=1.0,
                     help="multiply every stage's peak learning rate (default 1; below 1 for a gentler "
                          "--resume cycle)")
@@ -124,6 +142,7 @@ def main(argv=None):
     from grefit.detect.data import load_dataset, render_dataset
 
     out = args.out or DATA_DIR
+    _check_overwrite(ap, args, out)
     os.makedirs(out, exist_ok=True)
     t_start = time.time()
 
@@ -170,13 +189,16 @@ def main(argv=None):
 
         det, rep = train_llm_detector(ds, train_idx, val_idx, seed=args.seed, log=log)
         path = os.path.join(out, "detector_llm.npz")
-        det.save(path)
+        atomic_write(path, det.save)
         report["llm"] = rep
         log(f"wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)")
 
     report["total_s_last_run"] = round(time.time() - t_start, 1)
-    with open(report_path, "w") as f:
-        json.dump(report, f, indent=1)
+    def write_report(tmp):
+        with open(tmp, "w") as f:
+            json.dump(report, f, indent=1)
+
+    atomic_write(report_path, write_report)
     log(f"done; report in {report_path}")
     return 0
 
