@@ -35,6 +35,9 @@ L0_DOWN = 8
 L1_CROP = 40  # half-resolution pixels (80 full-resolution pixels)
 L2_CROP = 24  # full-resolution pixels
 COORD_SCALE = 100.0  # level-0 coordinates are learnt as (xy - centre) / COORD_SCALE
+#: the views the committed nets learnt from (640x480; level 0 sees them at 1/L0_DOWN): other sizes are
+#: shrunk to the same level-0 image, and its offsets from the centre scaled to their pixels
+TRAINED_SIZE = (640, 480)
 
 
 def _banks():
@@ -97,9 +100,13 @@ class LLMDetector:
         return self.banks[0].jets(grey_small)
 
     def level0(self, feats, width, height):
+        """Level 0 on jets of the whole view: tips (B, 5, 2) in pixels of a ``width`` x ``height`` view,
+        visibility (B, 5) and hand (B,) scores.  The offsets were learnt in pixels of
+        :data:`TRAINED_SIZE` views and are scaled to this view's."""
         out = self.net0.predict(self.pcas[0].transform(feats))
         centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
-        xy = out[:, :10].reshape(-1, N_TIPS, 2) * COORD_SCALE + centre
+        scale = COORD_SCALE * np.array([width / TRAINED_SIZE[0], height / TRAINED_SIZE[1]])
+        xy = out[:, :10].reshape(-1, N_TIPS, 2) * scale + centre
         return xy, out[:, 10:15], out[:, 15]
 
     def refine(self, level, greys, xy):
@@ -136,7 +143,9 @@ class LLMDetector:
             return Detections(xy=np.zeros((0, N_TIPS, 2)), confidence=np.zeros((0, N_TIPS)), hand=np.zeros(0, bool))
         greys = np.stack([_grey(im) for im in imgs])
         half = np.stack([cv2.resize(g, (w // 2, h // 2), interpolation=cv2.INTER_AREA) for g in greys])
-        small = [cv2.resize(g, (w // L0_DOWN, h // L0_DOWN), interpolation=cv2.INTER_AREA) for g in greys]
+        # the level-0 image the nets learnt (80x60 for 640x480), whatever the view's size: same Gabor scales
+        l0 = (TRAINED_SIZE[0] // L0_DOWN, TRAINED_SIZE[1] // L0_DOWN)
+        small = [cv2.resize(g, l0, interpolation=cv2.INTER_AREA) for g in greys]
         feats = np.stack([self.level0_features(s) for s in small])
         xy, vis0, hand_score = self.level0(feats, w, h)
         hand = hand_score >= 0.5

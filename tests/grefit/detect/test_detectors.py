@@ -190,3 +190,14 @@ def test_single_finger_stages_answer_as_the_five_crop_ones(cnn, rendered):
     fine1, vis1 = cnn._refine_one(images, rows, xy[rows, fingers], fingers)
     np.testing.assert_allclose(fine1, fine5[rows, fingers], atol=1e-4)
     np.testing.assert_allclose(vis1, vis5[rows, fingers], atol=1e-4)
+
+
+def test_llm_level0_answers_in_the_pixels_of_a_larger_view(rendered, monkeypatch):
+    """A view of twice the size (each pixel repeated 2x2) gives level 0 the same image: the tips scale with it."""
+    det = LLMDetector.load(DEFAULT_LLM_WEIGHTS)
+    monkeypatch.setattr(det, "refine", lambda level, greys, xy: (xy, np.zeros(xy.shape[:2])))
+    img = rendered[0][0]
+    big = np.repeat(np.repeat(img, 2, axis=0), 2, axis=1)
+    small_xy, big_xy = det.detect(img).xy, det.detect(big).xy
+    # pixel centres: x_big = 2 x_small + 0.5
+    np.testing.assert_allclose(big_xy, 2.0 * small_xy + 0.5, atol=1e-6)
