@@ -50,21 +50,23 @@ def save(net, path):
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise ValueError(f"path {path!r}: no such directory {folder!r}")
-    with atomic_file(path) as f:
-        np.savez(f, **arrays)
+    with atomic_path(path) as tmp:
+        np.savez(tmp, **arrays)
 
 
 @contextlib.contextmanager
-def atomic_file(path):
-    """Write ``path`` through a temporary file beside it: a binary file object, moved into place on success.
+def atomic_path(path):
+    """Write ``path`` atomically: yields a temporary path beside it (same suffix), renamed over ``path`` on success.
 
-    On an exception the temporary file is removed and ``path`` is left as it was.
+    The file gets the mode a plain ``open()`` would give it.  On an exception
+    the temporary file is removed and ``path`` is left as it was.
     """
+    path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=os.path.splitext(path)[1], dir=folder)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            yield f
+        yield tmp
         umask = os.umask(0)  # mkstemp makes the file private (0600): give it the mode a plain open() would
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)

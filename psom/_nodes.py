@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import real_array, real_number
+
 __all__ = ["chebyshev_nodes", "equidistant_nodes", "grid_points", "validate_axes"]
 
 
@@ -75,13 +77,7 @@ def validate_axes(axes, name="axes"):
         raise ValueError(f"{name} must hold at least one axis")
     out = []
     for i, a in enumerate(items):
-        try:
-            raw = np.asarray(a)
-            a = None if np.iscomplexobj(raw) else np.asarray(raw, dtype=float)
-        except (TypeError, ValueError):
-            raise TypeError(f"{name}[{i}] must be a 1-D array of numbers") from None
-        if a is None:
-            raise TypeError(f"{name}[{i}] must be real numbers, got complex values")
+        a = real_array(a, f"{name}[{i}]")
         if a.ndim != 1:
             raise ValueError(f"{name}[{i}] must be 1-D, got shape {a.shape}")
         if a.size < 2:
@@ -106,11 +102,7 @@ def _check_count(n):
 
 
 def _check_interval(lo, hi):
-    for name, v in (("lo", lo), ("hi", hi)):
-        # a real number: Python or numpy scalars, 0-d arrays; not bool, str, None or sequences
-        if isinstance(v, (bool, np.bool_, str, bytes)) or np.ndim(v) != 0 or np.asarray(v).dtype.kind not in "iuf":
-            raise TypeError(f"{name} must be a number, got {type(v).__name__}")
-    lo, hi = float(lo), float(hi)
+    lo, hi = real_number(lo, "lo"), real_number(hi, "hi")
     if not (np.isfinite(lo) and np.isfinite(hi)) or not lo < hi:
         raise ValueError(f"need finite lo < hi, got lo={lo}, hi={hi}")
     return lo, hi

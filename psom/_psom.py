@@ -6,6 +6,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._basis import barycentric_weights, contract_grid, lagrange_basis, lagrange_columns, tensor_basis
+from ._checks import real_array, real_number
 from ._nodes import grid_points, validate_axes
 from ._search import CompletionResult, Schedule, levenberg_marquardt
 from ._threads import one_blas_thread
@@ -66,7 +67,7 @@ class PSOM:
             raise TypeError(f"func must be a callable (N, m) -> (N, d), got {type(func).__name__}")
         pts = grid_points(axes)
         shape = pts.shape[:-1]
-        vals = _real_array(func(pts.reshape(-1, len(axes))), "func's return value")
+        vals = real_array(func(pts.reshape(-1, len(axes))), "func's return value")
         if vals.ndim != 2 or vals.shape[0] != pts[..., 0].size:
             raise ValueError(f"func must return an (N, d) array for N={pts[..., 0].size} node positions, got shape {vals.shape}")
         if not np.all(np.isfinite(vals)):
@@ -411,10 +412,7 @@ class PSOM:
         x2, single = self._as_batch(x, self.d, "x", allow_nan=True)
         if not np.all(np.isfinite(x2)):
             raise ValueError("x must be finite: learning needs complete samples")
-        if isinstance(epsilon, (bool, np.bool_, str, bytes)) or np.ndim(epsilon) != 0 or \
-                np.asarray(epsilon).dtype.kind not in "iuf":
-            raise TypeError(f"epsilon must be a number, got {type(epsilon).__name__}")
-        epsilon = float(epsilon)
+        epsilon = real_number(epsilon, "epsilon")
         if not 0 < epsilon <= 1:
             raise ValueError(f"epsilon must lie in (0, 1], got {epsilon}")
         p = np.ones(self.d) if p is None else p
@@ -439,7 +437,7 @@ class PSOM:
 
     @staticmethod
     def _as_batch(v, n, name, allow_nan=False):
-        a = _real_array(v, name)
+        a = real_array(v, name)
         if a.ndim == 1 and a.shape[0] == n:
             a, single = a[None, :], True
         elif a.ndim == 2 and a.shape[1] == n:
@@ -620,20 +618,8 @@ class LocalPSOM(PSOM):
         return J[0] if single else J
 
 
-def _real_array(v, name):
-    """``v`` as a float array; TypeError (naming ``name``) for non-numbers and complex numbers."""
-    try:
-        raw = np.asarray(v)
-        a = None if np.iscomplexobj(raw) else np.asarray(raw, dtype=float)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be an array of numbers") from None
-    if a is None:
-        raise TypeError(f"{name} must be real numbers, got complex values")
-    return a
-
-
 def _validate_weights(weights, axes):
-    W = _real_array(weights, "weights")
+    W = real_array(weights, "weights")
     shape = tuple(len(a) for a in axes)
     if W.ndim != len(axes) + 1 or W.shape[:-1] != shape:
         raise ValueError(f"weights must have shape {shape + ('d',)} to match axes, got {W.shape}")
@@ -646,9 +632,7 @@ def _validate_weights(weights, axes):
 
 def _non_negative(v, name):
     """``v`` as a finite float >= 0, or TypeError/ValueError naming ``name``."""
-    if isinstance(v, (bool, np.bool_, str, bytes)) or np.ndim(v) != 0 or np.asarray(v).dtype.kind not in "iuf":
-        raise TypeError(f"{name} must be a number, got {type(v).__name__}")
-    v = float(v)
+    v = real_number(v, name)
     if not np.isfinite(v) or v < 0:
         raise ValueError(f"{name} must be finite and >= 0, got {v}")
     return v

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import real_array
+
 __all__ = ["CompletionResult", "Schedule", "solve_spd"]
 
 
@@ -85,8 +87,8 @@ class Schedule:
             Linear ramp ``1 - t/steps`` or halving per iteration (then 0 at
             ``steps``).
         """
-        primary = _weights_array(primary, "primary")
-        auxiliary = _weights_array(auxiliary, "auxiliary")
+        primary = real_array(primary, "primary")
+        auxiliary = real_array(auxiliary, "auxiliary")
         if primary.shape != auxiliary.shape or primary.ndim != 1:
             raise ValueError(f"primary and auxiliary must be 1-D of one length, got {primary.shape} and {auxiliary.shape}")
         for name, v in (("primary", primary), ("auxiliary", auxiliary)):
@@ -108,7 +110,7 @@ class Schedule:
 
     def validated(self, d):
         """The table as a (T, d) float array, checked against dimension ``d``."""
-        table = _weights_array(self.table, "Schedule table")
+        table = real_array(self.table, "Schedule table")
         if table.ndim != 2 or table.shape[1] != d or table.shape[0] < 1:
             raise ValueError(f"Schedule table must have shape (T, {d}), got {table.shape}")
         if not np.all(np.isfinite(table)) or np.any(table < 0):
@@ -119,17 +121,6 @@ class Schedule:
 
     def __repr__(self):
         return f"Schedule(table shape {np.shape(self.table)})"
-
-
-def _weights_array(v, name):
-    """``v`` as a float array, or TypeError naming ``name``."""
-    try:
-        raw = np.asarray(v)
-        if np.iscomplexobj(raw):
-            raise TypeError
-        return np.asarray(raw, dtype=float)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be an array of real weights") from None
 
 
 def solve_spd(A, b, damping=None):

@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ._checks import real_array
 from ._nodes import equidistant_nodes
 
 __all__ = ["SOM"]
@@ -202,13 +203,7 @@ class SOM:
 
     @staticmethod
     def _check_X(X, d=None):
-        try:
-            raw = np.asarray(X)
-            X = None if np.iscomplexobj(raw) else np.asarray(raw, dtype=float)
-        except (TypeError, ValueError):
-            raise TypeError("X must be an array of numbers") from None
-        if X is None:
-            raise TypeError("X must be real numbers, got complex values")
+        X = real_array(X, "X")
         if X.ndim != 2 or X.shape[0] < 1 or X.shape[1] < 1:
             raise ValueError(f"X must have shape (n, d) with n, d >= 1, got {X.shape}")
         if d is not None and X.shape[1] != d:

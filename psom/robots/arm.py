@@ -245,7 +245,7 @@ def self_motion(r, n=3601):
     r = np.asarray(r, dtype=float)
     single = r.ndim == 1
     r = np.atleast_2d(r)
-    lo, hi = _limits()[:, 0], _limits()[:, 1]
+    lo, hi = _limits().T
     _, l2, l3, l4 = LINKS_M
     p4 = np.linspace(lo[1] - hi[2] - hi[3], hi[1] - lo[2] - lo[3], n)[None, :]
     th1 = np.arctan2(r[:, 1], r[:, 0])[:, None]
@@ -507,7 +507,7 @@ def track_dls(path, goal=None, home=None, damping=0.01, gain=0.3, max_iter=100, 
     (rad) defaults to the current :data:`HOME`.
     """
     path = np.asarray(path, dtype=float)
-    lo, hi = _limits()[:, 0], _limits()[:, 1]
+    lo, hi = _limits().T
     th = np.clip(_home(home), lo, hi)
     links = np.array(LINKS_M[1:], dtype=float)
     theta = np.empty((len(path), 4))

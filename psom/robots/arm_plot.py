@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._io import atomic_file
+from .._io import atomic_path
 from . import arm
 
 __all__ = ["draw_track", "panels_figure", "report_figure"]
@@ -68,8 +68,8 @@ def panels_figure(panels, path, fname, ncols=None, title=None, panel_size=2.6, d
     if title:
         fig.suptitle(title, fontsize=10)
     fig.subplots_adjust(left=0.0, right=1.0, bottom=0.03, top=0.80 if title else 0.84, wspace=0.0, hspace=0.22)
-    with atomic_file(fname) as f:  # a figure half written is never left at ``fname``
-        fig.savefig(f, dpi=dpi, format="png")
+    with atomic_path(fname) as tmp:  # a figure half written is never left at ``fname``
+        fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)
     return fname
 

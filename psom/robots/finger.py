@@ -337,7 +337,7 @@ def grid_test_set(k=10):
 
 def random_joints(n, rng):
     """``n`` joint configurations uniform in the joint ranges, (n, 3) deg."""
-    lo, hi = _ranges()[:, 0], _ranges()[:, 1]
+    lo, hi = _ranges().T
     return rng.uniform(lo, hi, (int(n), 3))
 
 
@@ -382,7 +382,7 @@ def ik_queries(n, rng, with_kind=False):
     n = int(n)
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
-    lo, hi = _ranges()[:, 0], _ranges()[:, 1]
+    lo, hi = _ranges().T
     span = hi - lo
     n_border = n_sing = n // 3
     n_rand = n - n_border - n_sing

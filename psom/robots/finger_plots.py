@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._io import atomic_file
+from .._io import atomic_path
 
 __all__ = ["plot_training_set", "plot_backtransform", "plot_error_vs_knots"]
 
@@ -64,8 +64,8 @@ def _save(fig, path, dpi=90, colors=64):
     fig.savefig(buf, dpi=dpi, format="png")
     _pyplot().close(fig)
     buf.seek(0)
-    with atomic_file(path) as f:  # a figure half written is never left at ``path``
-        Image.open(buf).convert("RGB").quantize(colors=colors).save(f, format="png", optimize=True)
+    with atomic_path(path) as tmp:  # a figure half written is never left at ``path``
+        Image.open(buf).convert("RGB").quantize(colors=colors).save(tmp, format="png", optimize=True)
 
 
 def plot_training_set(weights, path, nodes="equidistant"):

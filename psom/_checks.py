@@ -1,0 +1,26 @@
+"""Input checks shared by the psom modules: real numbers where real numbers are expected."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["real_array", "real_number"]
+
+
+def real_array(v, name):
+    """``v`` as a float array; TypeError (naming ``name``) for non-numbers and complex numbers."""
+    try:
+        raw = np.asarray(v)
+        a = None if np.iscomplexobj(raw) else np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of numbers") from None
+    if a is None:
+        raise TypeError(f"{name} must be real numbers, got complex values")
+    return a
+
+
+def real_number(v, name):
+    """``v`` as a float; TypeError naming ``name`` unless it is one real number (not bool, str, None or a sequence)."""
+    if isinstance(v, (bool, np.bool_, str, bytes)) or np.ndim(v) != 0 or np.asarray(v).dtype.kind not in "iuf":
+        raise TypeError(f"{name} must be a number, got {type(v).__name__}")
+    return float(v)
