@@ -16,14 +16,14 @@ Files are OpenCV FileStorage YAML with ``cv2.stereoCalibrate`` /
 from __future__ import annotations
 
 import json
-import os
 import re
-import tempfile
 from pathlib import Path
 from typing import NamedTuple
 
 import cv2
 import numpy as np
+
+from psom._io import atomic_path
 
 from ._arrays import float_array
 
@@ -57,19 +57,8 @@ def atomic_write(path, write):
         Called with a temporary path in the same folder (same suffix as
         ``path``); it must create that file.
     """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent or ".")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:  # psom's: a temporary beside it, renamed on success, removed on failure
         write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _cv_message(e):

@@ -45,6 +45,8 @@ import cv2
 import numpy as np
 import scipy.fft as sfft
 
+from ._arrays import float_array
+
 __all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera", "depth_range_for", "EPIPOLAR_PX", "STEREO_MODES",
            "DEFAULT_STEREO_MODE"]
 
@@ -123,17 +125,6 @@ def depth_range_for(palm_pose, reach=0.22, near=0.08):
     if not z + reach > near:
         raise ValueError(f"palm_pose puts the hand behind the left camera (palm depth t z = {z:g} m): no depth to search")
     return max(near, z - reach), z + reach
-
-
-def _float(a, name):
-    """``a`` as a float64 array; ``TypeError`` naming ``name`` for non-numbers."""
-    try:
-        x = np.asarray(a)
-    except ValueError:
-        raise TypeError(f"{name} must be an array of numbers, got a ragged sequence") from None
-    if x.dtype.kind not in "biuf":
-        raise TypeError(f"{name} must be an array of numbers, got dtype {x.dtype}")
-    return x.astype(np.float64, copy=False)
 
 
 def _per_tip(a, B, nt, name, dtype=bool):
@@ -299,8 +290,8 @@ class TipStereo:
             ``lr_error`` holds the row disagreement (pixels), ``score`` is NaN
             and ``confidence`` is 1 where ``ok``.
         """
-        lp = _float(left_px, "left_px")
-        rp = _float(right_px, "right_px")
+        lp = float_array(left_px, "left_px", kinds="biuf")
+        rp = float_array(right_px, "right_px", kinds="biuf")
         if lp.shape != rp.shape or lp.shape[-1:] != (2,) or lp.ndim not in (2, 3):
             raise ValueError(f"left_px and right_px must both have shape (n, 2) or (B, n, 2), "
                              f"got {lp.shape} and {rp.shape}")
@@ -367,7 +358,7 @@ class TipStereo:
         if (L.shape[2], L.shape[1]) != (self.width, self.height):
             raise ValueError(f"images are {L.shape[2]}x{L.shape[1]} but the rig is {self.width}x{self.height}")
         B = L.shape[0]
-        tips = _float(tips_left_px, "tips_left_px")
+        tips = float_array(tips_left_px, "tips_left_px", kinds="biuf")
         if tips.ndim == 2 and B == 1:
             tips = tips[None]
         if tips.ndim != 3 or tips.shape[0] != B or tips.shape[2] != 2:
@@ -381,7 +372,7 @@ class TipStereo:
         rect[sel] = self.rectify_points(tips[sel])
         inward = None
         if inward_px is not None:
-            inw = _float(inward_px, "inward_px")
+            inw = float_array(inward_px, "inward_px", kinds="biuf")
             if inw.shape not in ((2,), (B, 2), (B, nt, 2)):
                 raise ValueError(f"inward_px must have shape (2,), (B, 2) or (B, n, 2) = ({B}, {nt}, 2), got {inw.shape}")
             inw = np.broadcast_to(inw.reshape((1, 1, 2) if inw.size == 2 else (B, -1, 2)), (B, nt, 2))
@@ -398,7 +389,7 @@ class TipStereo:
             return out
         limits = None
         if disparity_range is not None:
-            dr = _float(disparity_range, "disparity_range")
+            dr = float_array(disparity_range, "disparity_range", kinds="biuf")
             if dr.shape not in ((B, nt, 2),) + (((nt, 2),) if B == 1 else ()):
                 raise ValueError(f"disparity_range must have shape (B, n, 2) = ({B}, {nt}, 2), got {dr.shape}")
             limits = dr.reshape(B, nt, 2)[bidx, tidx]

@@ -162,14 +162,16 @@ def main(argv=None):
     t0 = time.time()
     rig = None
     if args.rig:
+        from grefit.detect.common import TRAINED_SIZE
         from grefit.rig import StereoRig
 
         try:
             rig = StereoRig.load(args.rig)
         except (OSError, ValueError) as e:
             ap.error(f"--rig: {e}")
-        if rig.image_size != (640, 480):
-            ap.error(f"--rig: the detector works at 640x480, this rig's images are {rig.image_size[0]}x{rig.image_size[1]}")
+        if tuple(rig.image_size) != TRAINED_SIZE:
+            ap.error(f"--rig: the detector works at {TRAINED_SIZE[0]}x{TRAINED_SIZE[1]}, this rig's images are "
+                     f"{rig.image_size[0]}x{rig.image_size[1]}")
     report["rig"] = os.path.abspath(args.rig) if args.rig else "data/rig.yaml (default)"
     folder = render_dataset(args.n, args.seed, root=args.cache, log=log, sampler=SceneSampler(p_right=args.right_fraction),
                             rig=rig)

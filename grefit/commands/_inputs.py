@@ -80,9 +80,8 @@ def note_detector_size(rig, detector):
     rig (a hand about 35 cm away); other sizes change the hand's scale in
     pixels, and far smaller views may find no hand at all.
     """
-    from ..rig import default_rig
+    from ..detect.common import TRAINED_SIZE as trained
 
-    trained = tuple(default_rig().image_size)
     if detector in ("cnn", "llm") and tuple(rig.image_size) != trained:
         print(f"note: the {detector} detector was trained on {trained[0]}x{trained[1]} views; these are "
               f"{rig.image_size[0]}x{rig.image_size[1]}: expect lower accuracy, or no hand found in much smaller ones",

@@ -7,9 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Detections", "as_batch", "DATA_DIR", "N_TIPS"]
+__all__ = ["Detections", "as_batch", "DATA_DIR", "N_TIPS", "TRAINED_SIZE"]
 
 N_TIPS = 5
+#: (width, height) of the views the committed detectors learnt from (the default rig's renders)
+TRAINED_SIZE = (640, 480)
 # the committed weights live in the repository's data/ folder
 DATA_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "data")
 

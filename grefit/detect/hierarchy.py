@@ -23,7 +23,7 @@ import time
 import cv2
 import numpy as np
 
-from .common import DATA_DIR, N_TIPS, Detections, as_batch
+from .common import DATA_DIR, N_TIPS, TRAINED_SIZE, Detections, as_batch
 from .gabor import GaborBank, PCA
 from .llm import LocalLinearMap
 
@@ -35,9 +35,6 @@ L0_DOWN = 8
 L1_CROP = 40  # half-resolution pixels (80 full-resolution pixels)
 L2_CROP = 24  # full-resolution pixels
 COORD_SCALE = 100.0  # level-0 coordinates are learnt as (xy - centre) / COORD_SCALE
-#: the views the committed nets learnt from (640x480; level 0 sees them at 1/L0_DOWN): other sizes are
-#: shrunk to the same level-0 image, and its offsets from the centre scaled to their pixels
-TRAINED_SIZE = (640, 480)
 
 
 def _banks():
