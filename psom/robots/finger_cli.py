@@ -194,12 +194,14 @@ def summarise(rows):
     the Chebyshev 27 samples under ``chebyshev_3x3x3``; each compares the
     PSOM with every baseline trained on the same samples.
     """
+    from .finger_eval import PAPER
+
     out = {}
     for test in sorted({r["test"] for r in rows}):
         rs = [r for r in rows if r["test"] == test]
         s = _against_baselines(rs, "equidistant")
         if s:
-            s["paper_nrms_ratio"] = 11.6
+            s["paper_nrms_ratio"] = PAPER["nrms_ratio_3x3x3"]
         cheb = _against_baselines(rs, "chebyshev")
         if cheb:
             s["chebyshev_3x3x3"] = cheb
@@ -222,7 +224,7 @@ def summary_lines(summary):
             lines.append(
                 f"{test}: 3x3x3 PSOM {s['psom_3x3x3_mean_error_mm']:.2f} mm ({s['psom_3x3x3_relative_error_percent']:.2f} %), "
                 f"NRMS {s['psom_3x3x3_nrms']:.3f}; best baseline NRMS {s['best_baseline_nrms']['nrms']:.3f} "
-                f"({s['best_baseline_nrms']['method']}): ratio {s['nrms_ratio']:.1f}x (paper 11.6x); "
+                f"({s['best_baseline_nrms']['method']}): ratio {s['nrms_ratio']:.1f}x (paper {s['paper_nrms_ratio']:g}x); "
                 f"error ratio {s['error_ratio']:.1f}x vs {s['best_baseline_error']['method']}")
         c = s.get("chebyshev_3x3x3")
         if c:
