@@ -33,8 +33,9 @@ the CNN's coarse and mid stages) gets the right-view check.
 
 from __future__ import annotations
 
+import copy
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -382,6 +383,26 @@ class Pipeline:
     def reset(self):
         """Forget the frame-to-frame state (warm starts, held angles)."""
         self.tracker = PostureTracker(self.posture, mode=self.mode)
+
+    def warm_up(self, lefts, rights=None):
+        """Run one batch through every stage and forget it: the state is as before.
+
+        The first call of a process traces the detector's graphs and loads
+        the compiled PSOM search (about a second on 2 cores); calling this
+        first keeps that one-time cost out of :attr:`times` (and so out of a
+        throughput figure).  The tracker's state and :attr:`times` are
+        restored, and the batch goes to a shallow copy of the detector (its
+        networks shared, so they are warmed), which leaves a detector that
+        counts frames (:class:`LabelsDetector`) where it was.
+        """
+        state, times, detector = self.tracker.state(), replace(self.times), self.detector
+        try:
+            self.detector = copy.copy(detector)
+            self.process(np.arange(len(lefts)), lefts, rights)
+        finally:
+            self.detector = detector
+            self.tracker.set_state(state)
+            self.times = times
 
     def _detect_views(self, lefts, rights, detections=None):
         """The tips in both views for ``stereo_mode='tips'``: (left, right) :class:`Detections`.

@@ -70,14 +70,10 @@ def bench(folder, detector, batch, render_frames, refine=0, right_check=True, st
     t_decode = time.perf_counter() - t0
     det = LabelsDetector(folder / "labels.json") if detector == "labels" else load_detector(detector)
     pipe = Pipeline(rig, palm, det, refine=refine, right_check=right_check, stereo_mode=stereo)
-    # warm-up on a few frames (model load, first-call allocations), then reset
+    # warm-up on the first batch (graph tracing, compiled search, first-call allocations), then forgotten
     with open_stereo(left, right) as reader:
-        idx, l, r = next(iter(reader.batches(batch)))
-        pipe.process(idx, l, r)
-    pipe.reset()
-    pipe.times.__init__()
-    if detector == "labels":
-        det.i = 0
+        _, l, r = next(iter(reader.batches(batch)))
+        pipe.warm_up(l, r)
     t0 = time.perf_counter()
     with open_stereo(left, right) as reader:
         n = 0

@@ -114,7 +114,8 @@ def run(args):
     print(f"  fingertip error mean {acc['fingertip_mean_mm']:.2f} mm, max {acc['fingertip_max_mm']:.2f} mm; "
           f"angle error mean {acc['angle_mean_deg']:.2f} deg" if acc["measured_tips"] else "  no fingertip measured")
     if summary.get("frames_per_second"):
-        print(f"  processing {summary['frames_per_second']:.0f} stereo pairs/s (decode + detect + stereo + PSOM)")
+        print(f"  processing {summary['frames_per_second']:.0f} stereo pairs/s (decode + detect + stereo + PSOM, "
+              "after a warm-up batch)")
     print(f"  outputs in {out}/: angles.csv fingertips.csv summary.json reconstruction.mp4")
     if args.n_eval > 0:
         from ..evaluation import evaluate_postures, random_test_postures

@@ -197,9 +197,9 @@ class Checkpoint:
                 break  # a gap: keep the contiguous prefix only
             parts.append({k: d[k] for k in self.FIELDS})
             state = {"last_angles": d["last_angles"], "last_s": d["last_s"]}
-            for k in ("decode_s", "detect_s", "stereo_s", "psom_s", "refine_s"):
-                if k in d:
-                    times[k] = times.get(k, 0.0) + float(d[k])
+            for k in ("decode_s", "detect_s", "stereo_s", "psom_s", "refine_s", "wall_s"):
+                # a chunk from before the loop's wall time was kept makes the sum unknown (NaN)
+                times[k] = times.get(k, 0.0) + (float(d[k]) if k in d else (np.nan if k == "wall_s" else 0.0))
             expect = int(d["frames"][-1]) + 1
         if not parts:
             return None, None, times
@@ -310,12 +310,24 @@ def build_summary(args, key, rows, times, reader, hand):
         "n_frames_without_hand": len(no_hand),
         "found_fraction": {name: float(found[:, f].mean()) if n else None for f, name in enumerate(FINGERS)},
         "mean_confidence": {name: float(rows["confidence"][:, f].mean()) if n else None for f, name in enumerate(FINGERS)},
-        "timings_s": {k: round(v, 4) for k, v in times.items()},
-        "frames_per_second": float(n / (work + times.get("decode_s", 0.0))) if n and work > 0 else None,
+        "timings_s": {k: round(v, 4) for k, v in times.items() if np.isfinite(v)},
+        "frames_per_second": _rate(n, times, work),
         "units": {"angles": "degrees", "fingertips": "metres, left camera frame"},
         "joint_names": list(hand.joint_names),
         "outputs": ["angles.csv", "fingertips.csv", "summary.json"] + ([VIDEO] if args.render else []),
     }
+
+
+def _rate(n, times, work):
+    """Stereo pairs per second of the processing loop (decoding overlapped; the warm-up batch left out).
+
+    A checkpoint written before the loop's wall time was kept holds only
+    the stages' seconds: their sum, with decoding, stands in for it.
+    """
+    wall = times.get("wall_s", 0.0)
+    if n and np.isfinite(wall) and wall > 0:
+        return float(n / wall)
+    return float(n / (work + times.get("decode_s", 0.0))) if n and work > 0 else None
 
 
 # -- the command ----------------------------------------------------------------
@@ -363,16 +375,20 @@ def run(args):
     reader.close()
     reader = _reopen(args, start)
     pending = {k: [] for k in Checkpoint.FIELDS}
-    chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0, "refine_s": 0.0}
+    chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0, "refine_s": 0.0, "wall_s": 0.0}
     last_decode = 0.0
+    last_wall = None  # set after the warm-up: the one-time start-up is not part of the rate
 
     def flush():
-        nonlocal last_decode
+        nonlocal last_decode, last_wall
         if not pending["frames"]:
             return
         part = {k: np.concatenate(v) for k, v in pending.items()}
         chunk_times["decode_s"] = reader.decode_seconds - last_decode
         last_decode = reader.decode_seconds
+        now = time.perf_counter()
+        chunk_times["wall_s"] = now - last_wall
+        last_wall = now
         ckpt.save(part, pipe.tracker.state(), chunk_times)
         for k in Checkpoint.FIELDS:
             rows[k].append(part[k])
@@ -390,6 +406,9 @@ def run(args):
     per_chunk = max(1, CHUNK_FRAMES // args.batch) * args.batch
     try:
         for idx, lefts, rights in reader.batches(args.batch):
+            if last_wall is None:  # traces the detector's graphs, loads the compiled search; then forgotten
+                pipe.warm_up(lefts, None if args.mono else rights)
+                last_wall = time.perf_counter()
             t = pipe.times
             before = (t.detect, t.stereo, t.psom, t.refine)
             res = pipe.process(idx, lefts, None if args.mono else rights)

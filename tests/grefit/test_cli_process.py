@@ -161,6 +161,29 @@ def test_interrupted_run_resumes(clip, tmp_path, use_labels, capsys, monkeypatch
     assert not (out / ".partial").exists()
 
 
+def test_the_rate_is_the_loops_wall_time_and_survives_an_old_checkpoint(clip, tmp_path, use_labels, capsys,
+                                                                          monkeypatch):
+    out = tmp_path / "run"
+    assert run(process_args(clip, out), capsys)[0] == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frames_per_second"] == pytest.approx(N / s["timings_s"]["wall_s"], rel=1e-2)  # wall_s is rounded
+    # a checkpoint from before the wall time was kept: the stages' seconds stand in for it
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    use_labels(interrupt_at=8)
+    assert run(process_args(clip, out, "--batch", "4", "--force"), capsys)[0] == 130
+    for path in (out / ".partial").glob("chunk_*.npz"):
+        with np.load(path) as z:
+            d = {k: z[k] for k in z.files if k != "wall_s"}
+        np.savez(path, **d)
+    use_labels(start=8)
+    assert run(process_args(clip, out, "--batch", "4", "--force"), capsys)[0] == 0
+    s = json.loads((out / "summary.json").read_text())
+    t = s["timings_s"]
+    assert "wall_s" not in t
+    assert s["frames_per_second"] == pytest.approx(N / sum(t[k] for k in ("decode_s", "detect_s", "stereo_s",
+                                                                            "psom_s", "refine_s")), rel=1e-2)
+
+
 def test_partial_of_other_inputs_needs_force(clip, tmp_path, use_labels, capsys):
     out = tmp_path / "run"
     (out / ".partial").mkdir(parents=True)

@@ -180,6 +180,27 @@ def test_two_view_tips_need_right_detections_or_a_detector(rendered):
         Pipeline(rig, palm, stereo_mode="sgbm")
 
 
+def test_warm_up_leaves_no_trace(rendered, tmp_path):
+    """A warm-up batch changes neither the answers, nor the times, nor a frame-counting detector's place."""
+    import json
+
+    from grefit.pipeline import LabelsDetector
+
+    rig, palm, angles, lefts, rights, labels = rendered
+    doc = {"frames": [{k: np.asarray(l[k]).tolist() for k in ("pixels_left", "visible", "pixels_right", "visible_right")}
+                      for l in labels]}
+    (tmp_path / "labels.json").write_text(json.dumps(doc))
+    plain = Pipeline(rig, palm, LabelsDetector(tmp_path / "labels.json"))
+    warmed = Pipeline(rig, palm, LabelsDetector(tmp_path / "labels.json"))
+    ref = [plain.process(np.arange(s, s + 8), lefts[s:s + 8], rights[s:s + 8]) for s in (0, 8)]
+    warmed.warm_up(lefts[:8], rights[:8])
+    assert warmed.times.frames == 0 and warmed.times.detect == 0 and warmed.detector.i == 0
+    got = [warmed.process(np.arange(s, s + 8), lefts[s:s + 8], rights[s:s + 8]) for s in (0, 8)]
+    for a, b in zip(ref, got):
+        assert np.array_equal(a.angles_deg, b.angles_deg) and np.array_equal(a.found, b.found)
+    assert warmed.times.frames == 16
+
+
 def test_no_hand_frames_hold_the_posture(rendered):
     rig, palm, angles, lefts, rights, labels = rendered
     pipe = Pipeline(rig, palm)
