@@ -41,6 +41,7 @@ demo: venv
 figures: venv
 	$(VPY) tools/render_stereo_figure.py
 	$(VPY) tools/make_reconstruction_figure.py
+	$(VPY) tools/detection_figure.py
 	$(VPY) tools/arm_figures.py
 	$(VPY) tools/finger_figures.py
 

@@ -1,23 +1,11 @@
 """tools/train_detector.py keeps existing weights (by default the committed ones) unless --force."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[3]
-
-
-def load_tool():
-    spec = importlib.util.spec_from_file_location("train_detector", ROOT / "tools" / "train_detector.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.mark.parametrize("only, name", [("cnn", "detector_cnn.pt"), ("llm", "detector_llm.npz"), ("all", "detector_llm.npz")])
-def test_existing_weights_need_force(tmp_path, capsys, only, name):
-    tool = load_tool()
+def test_existing_weights_need_force(tmp_path, capsys, only, name, load_tool):
+    tool = load_tool("train_detector")
     (tmp_path / name).write_bytes(b"mine")
     with pytest.raises(SystemExit) as e:  # refused before anything is rendered
         tool.main(["--n", "4", "--only", only, "--out", str(tmp_path), "--cache", str(tmp_path / "cache")])
