@@ -42,6 +42,7 @@ figures: venv
 	$(VPY) tools/render_stereo_figure.py
 	$(VPY) tools/make_reconstruction_figure.py
 	$(VPY) tools/detection_figure.py
+	$(VPY) tools/pipeline_error_figure.py
 	$(VPY) tools/arm_figures.py
 	$(VPY) tools/finger_figures.py
 

@@ -166,7 +166,7 @@ def psom_stage_errors(posture, labels_or_tips_hand, hand):
 
 
 def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=32, style=None, progress=False,
-                      hand=None, pipeline_options=None):
+                      hand=None, pipeline_options=None, per_tip=False):
     """Render ``angles`` (N, 20), run the pipeline from the pixels, and summarise.
 
     Parameters
@@ -178,6 +178,10 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
         Mono mode (the postures should then follow the tendon coupling).
     pipeline_options : dict, optional
         Keyword arguments of :class:`grefit.pipeline.Pipeline`.
+    per_tip : bool
+        Also return the per-tip arrays of :func:`compare` under ``per_tip``
+        (numpy arrays: not part of the JSON summary), with the PSOM stage's
+        errors as ``psom_err_mm`` (N, 5).
 
     Returns
     -------
@@ -230,4 +234,6 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
     out["detector"] = det_name
     out["mode"] = "mono" if mono else "stereo"
     out["refine"] = pipe.refine
+    if per_tip:
+        out["per_tip"] = dict(cmp, psom_err_mm=psom_err)
     return out

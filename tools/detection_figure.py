@@ -12,7 +12,6 @@ targets (mean 1.0 px, 95th percentile 2.5 px) marked.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -44,24 +43,17 @@ def _crop(image, centre):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="detection figure for the README")
-    ap.add_argument("--n", type=int, default=500, help="held-out frames (default 500, as the README's seed-7 row)")
-    ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--out", default=str(ROOT / "docs" / "detection.png"))
-    args = ap.parse_args(argv)
-    if args.n < 10:
-        ap.error("--n must be at least 10")
+    from tools._figures import parse_args, pyplot, save
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    args = parse_args(argv, "detection figure for the README", 500,
+                      "held-out frames (default 500, as the README's seed-7 row)", 7, ROOT / "docs" / "detection.png",
+                      min_n=10)
+    plt = pyplot()
     import torch
 
     from grefit.detect import CNNDetector, LLMDetector
     from grefit.detect.evaluate import heldout_set
     from grefit.hand import FINGERS
-    from psom._io import atomic_path
 
     torch.set_num_threads(2)
     images, tips, visible, hand = heldout_set(args.n, args.seed, progress=True)
@@ -112,8 +104,7 @@ def main(argv=None):
     fig.text(0.01, 0.01, "green circle: true tip; magenta +: CNN; cyan x: LLM baseline (where inside the crop); "
              f"crops {CROP}×{CROP} px", fontsize=8)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
-    with atomic_path(args.out) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save(fig, args.out)
     print(f"wrote {args.out}: CNN mean {np.nanmean(cnn_err):.3f} px, LLM mean {np.nanmean(llm_err):.3f} px")
     return 0
 

@@ -252,7 +252,12 @@ def test_mono_pipeline(rendered):
 
 def test_evaluate_summary_keys(rendered):
     rig, palm, *_ = rendered
-    s = evaluate_postures(random_test_postures(8, 5, HAND), rig, palm, detector="oracle", batch=4)
+    s = evaluate_postures(random_test_postures(8, 5, HAND), rig, palm, detector="oracle", batch=4, per_tip=True)
+    t = s.pop("per_tip")  # the arrays behind the summary
+    used = t["visible"] & t["found"]
+    assert t["tip_err_mm"].shape == (8, 5) and t["psom_err_mm"].shape == (8, 5)
+    assert s["fingertip_max_mm"] == pytest.approx(t["tip_err_mm"][used].max())
+    assert s["psom_stage_mean_mm"] == pytest.approx(t["psom_err_mm"].mean())
     for k in METRIC_KEYS:
         assert k in s
     assert s["n_postures"] == 8 and s["n_tips"] == 40

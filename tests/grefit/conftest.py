@@ -1,11 +1,11 @@
-"""Shared fixtures of the detection tests."""
+"""Shared fixtures of the grefit tests."""
 
 import importlib.util
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
