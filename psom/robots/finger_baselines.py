@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MLP_ARCHITECTURES", "Normaliser", "merge_duplicates", "MLPBaseline", "RBFBaseline", "fit_mlp", "fit_rbf"]
+__all__ = ["MLP_ARCHITECTURES", "Normaliser", "merge_duplicates", "MLPBaseline", "RBFBaseline", "fit_mlp", "fit_mlps",
+           "fit_rbf"]
 
 #: name -> hidden layer sizes (the paper's 3-50-3 and 3-100-3, and one with two hidden layers).
 MLP_ARCHITECTURES = {
@@ -90,6 +91,8 @@ class MLPBaseline:
     def predict(self, r):
         import torch
 
+        if torch.get_num_threads() > TORCH_THREADS:  # as in training (the model may come from a worker)
+            torch.set_num_threads(TORCH_THREADS)
         with torch.no_grad():
             z = self.model(torch.from_numpy(self.x_norm.apply(r)))
         return self.y_norm.invert(z.numpy())
@@ -107,7 +110,7 @@ def _mlp(hidden, seed):
     return torch.nn.Sequential(*layers).double()
 
 
-def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000):
+def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000, hidden=None):
     """Train the MLP ``name`` (a key of :data:`MLP_ARCHITECTURES`) on ``r -> theta``.
 
     Parameters
@@ -116,6 +119,8 @@ def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000):
     theta : (N, 3) joint angles, deg
     seeds : the fixed seeds tried; the lowest training loss wins
     max_iter : L-BFGS iteration cap per seed
+    hidden : tuple of int, optional
+        The hidden layer sizes (default ``MLP_ARCHITECTURES[name]``).
 
     Returns
     -------
@@ -127,7 +132,7 @@ def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000):
 
     if torch.get_num_threads() > TORCH_THREADS:
         torch.set_num_threads(TORCH_THREADS)
-    hidden = MLP_ARCHITECTURES[name]
+    hidden = MLP_ARCHITECTURES[name] if hidden is None else tuple(hidden)
     xn, yn = Normaliser.fit(r), Normaliser.fit(theta)
     X = torch.from_numpy(xn.apply(r))
     Y = torch.from_numpy(yn.apply(theta))
@@ -166,6 +171,57 @@ def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000):
         "seed_losses": losses,
         "train_seconds": time.perf_counter() - t0,
     }
+    return out
+
+
+def _fit_mlp_job(job):
+    """:func:`fit_mlp` of one (name, hidden, r, theta, seeds, max_iter) job (a worker process's task)."""
+    name, hidden, r, theta, seeds, max_iter = job
+    return fit_mlp(name, r, theta, seeds=seeds, max_iter=max_iter, hidden=hidden)
+
+
+def fit_mlps(jobs, seeds=(0, 1, 2), max_iter=5000, workers=None, done=None):
+    """Train several MLPs, in parallel worker processes.
+
+    Parameters
+    ----------
+    jobs : list of (name, r, theta) -- as :func:`fit_mlp` takes them
+    seeds, max_iter : as :func:`fit_mlp`, for every job
+    workers : int, optional
+        Processes (default: the CPU count, at most 2, the machine this
+        project targets); 1 trains in this process.  Every fit runs on one
+        torch thread from fixed seeds, so the models do not depend on it.
+    done : callable, optional
+        Called with each trained :class:`MLPBaseline` as it finishes.
+
+    The architectures are looked up here (``MLP_ARCHITECTURES`` as it is in
+    this process) and the data travel with each job, so the workers need
+    nothing but this module.  Returns the models in the order of ``jobs``.
+    """
+    import os
+
+    tasks = [(name, MLP_ARCHITECTURES[name], np.asarray(r, float), np.asarray(theta, float), seeds, max_iter)
+             for name, r, theta in jobs]
+    workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
+    out = [None] * len(tasks)
+    if workers <= 1 or len(tasks) <= 1:
+        for i, t in enumerate(tasks):
+            out[i] = _fit_mlp_job(t)
+            if done is not None:
+                done(out[i])
+        return out
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    # fork where there is one: spawn would re-run a calling script that lacks the __main__ guard; a forked
+    # worker only trains on one torch thread (torch resets its pools in a forked child, as its DataLoader relies on)
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    with cf.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=mp.get_context(method)) as pool:
+        futures = {pool.submit(_fit_mlp_job, t): i for i, t in enumerate(tasks)}
+        for f in cf.as_completed(futures):
+            out[futures[f]] = f.result()
+            if done is not None:
+                done(out[futures[f]])
     return out
 
 

@@ -41,6 +41,9 @@ def add_arguments(parser):
     parser.add_argument("--max-n", type=int, default=10, help="with --compare: the largest n, 3..12 (default 10)")
     parser.add_argument("--mlp-iter", type=int, default=5000,
                         help="with --compare: L-BFGS iteration cap per MLP and seed (default 5000)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="with --compare: processes that train the MLPs (default: the CPUs, at most 2); "
+                             "the same models whatever the number")
     parser.add_argument("--quiet", action="store_true",
                         help="with --compare: no progress messages on stderr (shown even with --json)")
 
@@ -54,7 +57,11 @@ def _check(args):
             raise UsageError(f"--max-n must lie in {MAX_N_RANGE[0]}..{MAX_N_RANGE[1]}, got {args.max_n}")
         if args.mlp_iter < 1:
             raise UsageError(f"--mlp-iter must be >= 1, got {args.mlp_iter}")
-    else:
+        if args.workers is not None and not 1 <= args.workers <= 64:
+            raise UsageError(f"--workers must lie in 1..64, got {args.workers}")
+    elif args.workers is not None:
+        raise UsageError("--workers goes with --compare (only its MLP training runs in worker processes)")
+    if not args.compare:
         args.n = 3 if args.n is None else args.n
         args.nodes = args.nodes or "equidistant"
         if not N_RANGE[0] <= args.n <= N_RANGE[1]:
@@ -126,7 +133,8 @@ def _compare(args):
     t0 = time.perf_counter()
     # stderr, so that the progress shows through the many minutes of MLP training even with --json
     progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-    rows = E.compare(args.max_n, tests, args.points, args.seed, mlp_iter=args.mlp_iter, progress=progress)
+    rows = E.compare(args.max_n, tests, args.points, args.seed, mlp_iter=args.mlp_iter, progress=progress,
+                     workers=args.workers)
     summary = summarise(rows)
     if args.json:
         print(json.dumps(finite_json({"rows": rows, "summary": summary, "seconds": time.perf_counter() - t0})))

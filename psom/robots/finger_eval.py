@@ -191,19 +191,36 @@ def evaluate_psom(n=3, nodes="equidistant", local=None, test="grid", points=500,
     return (row, theta, res.x[:, F.PISTONS]) if return_outputs else row
 
 
-def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 1, 2), repeats=5, progress=None):
+def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 1, 2), repeats=5, progress=None,
+            workers=None):
     """The whole table behind Walter's Fig. 8.3 and Table 8.1, n = 3 ... max_n.
 
     Rows, for every n and test set: the full PSOM (equidistant and Chebyshev),
     the Local PSOM with windows 2, 3, 4 (where they fit; both node kinds), the
     RBF interpolator and the three MLPs (each on both node kinds' samples:
     every baseline sees exactly the samples of the PSOM it is set beside).  The timings are the best of ``repeats`` runs.
-    ``progress`` (callable taking a string) hears of each step.
+    ``progress`` (callable taking a string) hears of each step.  The MLPs,
+    most of the work, train first, in ``workers`` processes
+    (:func:`~psom.robots.finger_baselines.fit_mlps`), so that nothing runs
+    beside the timed queries.
     """
-    from .finger_baselines import MLP_ARCHITECTURES, fit_mlp, fit_rbf
+    from .finger_baselines import MLP_ARCHITECTURES, fit_mlps, fit_rbf
 
     say = progress or (lambda msg: None)
     cases = {t: test_joints(t, points, seed) for t in tests}
+    keys, jobs = [], []
+    for n in range(3, int(max_n) + 1):
+        for nodes in F.NODE_KINDS:
+            W = F.training_set(n, nodes)[1]
+            W = W.reshape(-1, W.shape[-1])
+            for name in MLP_ARCHITECTURES:
+                keys.append((n, nodes, name))
+                jobs.append((name, W[:, F.TIP], W[:, F.THETA]))
+    count = iter(range(1, len(jobs) + 1))
+    trained = fit_mlps(jobs, seeds=seeds, max_iter=mlp_iter, workers=workers,
+                       done=lambda m: say(f"MLP {next(count)}/{len(jobs)} trained ({m.name}, loss "
+                                          f"{m.info['training_loss']:.3g} in {m.info['train_seconds']:.1f} s)"))
+    mlps = dict(zip(keys, trained))
     rows = []
     for n in range(3, int(max_n) + 1):
         for nodes in F.NODE_KINDS:
@@ -217,11 +234,7 @@ def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 
         for nodes in F.NODE_KINDS:
             axes, W = F.training_set(n, nodes)
             W = W.reshape(-1, W.shape[-1])
-            models = [fit_rbf(W[:, F.TIP], W[:, F.THETA])]
-            for name in MLP_ARCHITECTURES:
-                models.append(fit_mlp(name, W[:, F.TIP], W[:, F.THETA], seeds=seeds, max_iter=mlp_iter))
-                say(f"n={n}: {name} trained, loss {models[-1].info['training_loss']:.3g} "
-                    f"in {models[-1].info['train_seconds']:.1f} s")
+            models = [fit_rbf(W[:, F.TIP], W[:, F.THETA])] + [mlps[n, nodes, name] for name in MLP_ARCHITECTURES]
             for model in models:
                 for t in tests:
                     theta_true = cases[t]

@@ -79,6 +79,8 @@ def test_compare_json_tiny(capsys):
     ["--compare", "--local", "2"],
     ["--compare", "--max-n", "20"],
     ["--compare", "--mlp-iter", "0"],
+    ["--compare", "--workers", "0"],
+    ["--workers", "2"],
 ])
 def test_user_errors_exit_2_with_one_line(capsys, argv):
     assert main(["finger"] + argv) == 2

@@ -5,7 +5,7 @@ import pytest
 
 from psom.robots import finger as F
 from psom.robots import finger_eval as E
-from psom.robots.finger_baselines import fit_mlp, fit_rbf, merge_duplicates
+from psom.robots.finger_baselines import fit_mlp, fit_mlps, fit_rbf, merge_duplicates
 
 
 def test_psom_passes_through_the_training_samples():
@@ -87,3 +87,17 @@ def test_baselines_tiny():
     assert info["training_loss"] == pytest.approx(min(info["seed_losses"]))
     assert info["training_loss"] >= info["training_loss_floor"] - 1e-12
     assert mlp.predict(W[:, F.TIP]).shape == (27, 3)
+
+
+def test_mlps_trained_in_worker_processes_are_the_same():
+    """Worker processes change the wall time, not the models (fixed seeds, one torch thread each)."""
+    W = F.training_set(3)[1].reshape(-1, 9)
+    W4 = F.training_set(4, "chebyshev")[1].reshape(-1, 9)
+    jobs = [("mlp-3-50-3", W[:, F.TIP], W[:, F.THETA]), ("mlp-3-30-30-3", W4[:, F.TIP], W4[:, F.THETA])]
+    seen = []
+    here = fit_mlps(jobs, seeds=(0, 1), max_iter=20, workers=1)
+    there = fit_mlps(jobs, seeds=(0, 1), max_iter=20, workers=2, done=lambda m: seen.append(m.name))
+    assert sorted(seen) == sorted(name for name, *_ in jobs)
+    for a, b, (name, r, _) in zip(here, there, jobs):
+        assert a.name == b.name == name and a.info["seed_losses"] == b.info["seed_losses"]
+        assert np.array_equal(a.predict(r), b.predict(r))
