@@ -159,3 +159,23 @@ def test_compiled_and_numpy_engines_agree(curved, case):
     np.testing.assert_array_equal(ra.converged, rb.converged)
     np.testing.assert_array_equal(ra.outside, rb.outside)
     np.testing.assert_array_equal(ra.n_trials, rb.n_trials)
+
+
+def test_strict_restarts_recover_every_exact_query_of_a_nonlinear_map():
+    """The documented remedy for local minima under the default restart threshold (README, psom section)."""
+    r = np.random.default_rng(3)
+    A, B = r.normal(size=(3, 5)), r.normal(size=(3, 5))
+    axes = [psom.chebyshev_nodes(4, -1, 1)] * 3
+    net = psom.PSOM.from_function(axes, lambda s: np.c_[s, np.tanh(s @ A) + 0.3 * np.sin(2 * s @ B)])
+    s_true = np.random.default_rng(0).uniform(-0.9, 0.9, (3000, 3))
+    x = net.manifold(s_true)
+    q = np.where(np.arange(8) < 3, np.nan, x)
+    p = [0, 0, 0, 1, 1, 1, 0, 0]
+
+    def worst(res):
+        return np.abs(res.x[:, 3:6] - x[:, 3:6]).max(axis=1)
+
+    lax = worst(net.complete(q, p))
+    assert (lax > 1e-6).mean() > 0.005  # local minima that the default threshold accepts (so this test can fail)
+    strict = net.complete(q, p, restart_cost=1e-12, max_restarts=30)
+    assert worst(strict).max() < 1e-6 and np.all(strict.cost < 1e-12)
