@@ -397,7 +397,11 @@ class Pipeline:
         """
         state, times, detector = self.tracker.state(), replace(self.times), self.detector
         try:
-            self.detector = copy.copy(detector)
+            warm = copy.copy(detector)
+        except Exception:  # noqa: BLE001 - a detector that cannot be copied is not warmed up: nothing is lost
+            return
+        try:
+            self.detector = warm
             self.process(np.arange(len(lefts)), lefts, rights)
         finally:
             self.detector = detector
