@@ -177,10 +177,12 @@ class PSOM:
             components (``sum_k p_k var_k`` over the nodes); the default
             1e-4 restarts while the residual exceeds about 1 % of that spread,
             so that queries without an exact solution do not run every
-            restart.  For exact inverse queries of a strongly nonlinear map,
-            where a local minimum under that threshold would be a wrong
-            answer, lower it (e.g. 1e-12) and raise ``max_restarts`` (e.g. 30);
-            ``cost`` of the result tells the cases apart.
+            restart.  For exact inverse queries, where a local minimum under
+            that threshold would be a wrong answer, lower it (1e-12: an
+            ordinary 3-DOF arm's 1.1 % of such answers off by up to 3 mm
+            vanish for 2 % more time) and, for a strongly nonlinear map, raise
+            ``max_restarts`` (e.g. 30); ``cost`` of the result tells the
+            cases apart.
         margin : float, optional
             Overrides the network's search-box margin for this call.
 

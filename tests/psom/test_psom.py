@@ -161,6 +161,28 @@ def test_compiled_and_numpy_engines_agree(curved, case):
     np.testing.assert_array_equal(ra.n_trials, rb.n_trials)
 
 
+def _yaw_pitch_pitch(t):
+    """An ordinary 3-DOF arm: base yaw, two pitch joints, links 0.4 and 0.3 m -> the tip (x, y, z)."""
+    yaw, p1, p2 = t.T
+    reach = 0.4 * np.cos(p1) + 0.3 * np.cos(p1 + p2)
+    return np.c_[reach * np.cos(yaw), reach * np.sin(yaw), 0.4 * np.sin(p1) + 0.3 * np.sin(p1 + p2)]
+
+
+def test_a_strict_restart_threshold_recovers_an_arms_exact_inverse_queries():
+    """The README's arm: local minima under the default threshold, none under 1e-12, for few extra trials."""
+    axes = [psom.chebyshev_nodes(5, lo, hi) for lo, hi in ((-2, 2), (-0.5, 1.5), (0.3, 2.5))]
+    net = psom.PSOM.from_function(axes, lambda t: np.c_[t, _yaw_pitch_pitch(t)])
+    t = np.random.default_rng(1).uniform([a[0] for a in axes], [a[-1] for a in axes], (4000, 3))
+    x = net.manifold(t)
+    q = np.where(np.arange(6) < 3, np.nan, x)
+    p = [0, 0, 0, 1, 1, 1]
+    lax = net.complete(q, p)
+    assert (np.abs(lax.x - x).max(axis=1) > 1e-6).mean() > 0.003  # the default accepts some local minima
+    strict = net.complete(q, p, restart_cost=1e-12)
+    assert np.abs(strict.x[:, 3:] - x[:, 3:]).max() < 1e-8
+    assert strict.n_trials.mean() < lax.n_trials.mean() + 0.1
+
+
 def test_strict_restarts_recover_every_exact_query_of_a_nonlinear_map():
     """The documented remedy for local minima under the default restart threshold (README, psom section)."""
     r = np.random.default_rng(3)
