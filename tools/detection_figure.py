@@ -23,16 +23,12 @@ sys.path.insert(0, str(ROOT))
 CROP = 96  # side of an example crop, image pixels
 
 
-def _errors(det, images, tips, visible, hand):
+def _errors(detector, images, tips, visible, hand):
     """Pixel errors on the visible tips a detector reports (detect-eval's rule), NaN elsewhere; and its xy."""
-    from grefit.detect.evaluate import CONF_THRESHOLD
+    from grefit.detect.evaluate import detect_all, reported_errors
 
-    parts = [det.detect(images[j:j + 32]) for j in range(0, len(images), 32)]
-    xy = np.concatenate([p.xy for p in parts])
-    conf = np.concatenate([p.confidence for p in parts])
-    found = np.concatenate([p.hand for p in parts])[:, None] & (conf >= CONF_THRESHOLD)
-    err = np.linalg.norm(xy - tips, axis=-1)
-    return np.where(visible & hand[:, None] & found, err, np.nan), xy
+    det = detect_all(detector, images)
+    return reported_errors(det, tips, visible, hand), det.xy
 
 
 def _crop(image, centre):

@@ -197,9 +197,11 @@ class Checkpoint:
                 break  # a gap: keep the contiguous prefix only
             parts.append({k: d[k] for k in self.FIELDS})
             state = {"last_angles": d["last_angles"], "last_s": d["last_s"]}
-            for k in ("decode_s", "detect_s", "stereo_s", "psom_s", "refine_s", "wall_s"):
-                # a chunk from before the loop's wall time was kept makes the sum unknown (NaN)
-                times[k] = times.get(k, 0.0) + (float(d[k]) if k in d else (np.nan if k == "wall_s" else 0.0))
+            for k in ("decode_s", "detect_s", "stereo_s", "psom_s", "refine_s"):
+                if k in d:
+                    times[k] = times.get(k, 0.0) + float(d[k])
+            # a chunk from before the loop's wall time was kept makes the sum unknown (NaN)
+            times["wall_s"] = times.get("wall_s", 0.0) + float(d.get("wall_s", np.nan))
             expect = int(d["frames"][-1]) + 1
         if not parts:
             return None, None, times

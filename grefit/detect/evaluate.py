@@ -26,7 +26,7 @@ import numpy as np
 
 from .common import Detections
 
-__all__ = ["heldout_set", "evaluate_detector", "evaluate", "EVAL_SEED"]
+__all__ = ["heldout_set", "detect_all", "reported", "reported_errors", "evaluate_detector", "evaluate", "EVAL_SEED"]
 
 EVAL_SEED = 20260  # the training renders use other seeds (tools/train_detector.py: 0)
 CONF_THRESHOLD = 0.5
@@ -94,18 +94,34 @@ def _time_detect(detector, images, batch):
     return float(np.median(times)) if times else float("nan")
 
 
+def detect_all(detector, images, batch=32):
+    """``detector.detect`` over ``images`` in batches of ``batch`` -> one :class:`Detections`."""
+    parts = [detector.detect(images[j:j + batch]) for j in range(0, len(images), batch)]
+    return Detections(np.concatenate([p.xy for p in parts]), np.concatenate([p.confidence for p in parts]),
+                      np.concatenate([p.hand for p in parts]))
+
+
+def reported(det):
+    """(n, 5) bool: the tips :class:`Detections` ``det`` reports (hand found, confidence >= :data:`CONF_THRESHOLD`)."""
+    return det.hand[:, None] & (det.confidence >= CONF_THRESHOLD)
+
+
+def reported_errors(det, tips, visible, hand):
+    """Pixel errors (n, 5) of :class:`Detections` ``det`` against the true ``tips``: NaN except on the
+    visible tips it :func:`reported`."""
+    err = np.linalg.norm(det.xy - tips, axis=-1)
+    return np.where(visible & hand[:, None] & reported(det), err, np.nan)
+
+
 def evaluate_detector(name, detector, images, tips, visible, hand):
     """Scores of one detector on a held-out set (see the module docstring)."""
-    parts = [detector.detect(images[j:j + 32]) for j in range(0, len(images), 32)]
-    det = Detections(np.concatenate([p.xy for p in parts]), np.concatenate([p.confidence for p in parts]),
-                     np.concatenate([p.hand for p in parts]))
+    det = detect_all(detector, images)
     ms1 = _time_detect(detector, images, 1)
     ms16 = _time_detect(detector, images, 16) if len(images) >= 16 else None
-    reported = det.hand[:, None] & (det.confidence >= CONF_THRESHOLD)
+    rep = reported(det)
     vis = visible & hand[:, None]
-    err = np.linalg.norm(det.xy - tips, axis=-1)
-    found = vis & reported
-    e = err[found]
+    found = vis & rep
+    e = np.linalg.norm(det.xy - tips, axis=-1)[found]
     n_vis = int(vis.sum())
     hidden = hand[:, None] & ~visible
 
@@ -118,8 +134,8 @@ def evaluate_detector(name, detector, images, tips, visible, hand):
         "median_px": stat(np.median),
         "p95_px": stat(lambda a: np.percentile(a, 95)),
         "max_px": stat(np.max),
-        "miss_rate": round(float((vis & ~reported).sum() / max(n_vis, 1)), 4),
-        "false_tip_rate": round(float((hidden & reported).sum() / max(int(hidden.sum()), 1)), 4),
+        "miss_rate": round(float((vis & ~rep).sum() / max(n_vis, 1)), 4),
+        "false_tip_rate": round(float((hidden & rep).sum() / max(int(hidden.sum()), 1)), 4),
         "hand_accuracy": round(float((det.hand == hand).mean()), 4),
         "ms_per_frame": round(ms1, 3),
         "ms_per_frame_batch16": None if ms16 is None else round(ms16, 3),

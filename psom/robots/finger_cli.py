@@ -59,9 +59,9 @@ def _check(args):
             raise UsageError(f"--mlp-iter must be >= 1, got {args.mlp_iter}")
         if args.workers is not None and not 1 <= args.workers <= 64:
             raise UsageError(f"--workers must lie in 1..64, got {args.workers}")
-    elif args.workers is not None:
-        raise UsageError("--workers goes with --compare (only its MLP training runs in worker processes)")
-    if not args.compare:
+    else:
+        if args.workers is not None:
+            raise UsageError("--workers goes with --compare (only its MLP training runs in worker processes)")
         args.n = 3 if args.n is None else args.n
         args.nodes = args.nodes or "equidistant"
         if not N_RANGE[0] <= args.n <= N_RANGE[1]:

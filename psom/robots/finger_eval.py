@@ -208,14 +208,13 @@ def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 
 
     say = progress or (lambda msg: None)
     cases = {t: test_joints(t, points, seed) for t in tests}
-    keys, jobs = [], []
+    samples = {}  # (n, nodes) -> the training tuples, (N, 9): every baseline's data
     for n in range(3, int(max_n) + 1):
         for nodes in F.NODE_KINDS:
             W = F.training_set(n, nodes)[1]
-            W = W.reshape(-1, W.shape[-1])
-            for name in MLP_ARCHITECTURES:
-                keys.append((n, nodes, name))
-                jobs.append((name, W[:, F.TIP], W[:, F.THETA]))
+            samples[n, nodes] = W.reshape(-1, W.shape[-1])
+    keys = [(n, nodes, name) for (n, nodes) in samples for name in MLP_ARCHITECTURES]
+    jobs = [(name, samples[n, nodes][:, F.TIP], samples[n, nodes][:, F.THETA]) for n, nodes, name in keys]
     count = iter(range(1, len(jobs) + 1))
     trained = fit_mlps(jobs, seeds=seeds, max_iter=mlp_iter, workers=workers,
                        done=lambda m: say(f"MLP {next(count)}/{len(jobs)} trained ({m.name}, loss "
@@ -232,8 +231,7 @@ def compare(max_n=10, tests=TESTS, points=500, seed=0, mlp_iter=5000, seeds=(0, 
                     rows.append(evaluate_psom(n, nodes, local, t, points, seed, repeats, with_multiway=False, net=net))
         say(f"n={n}: PSOMs done")
         for nodes in F.NODE_KINDS:
-            axes, W = F.training_set(n, nodes)
-            W = W.reshape(-1, W.shape[-1])
+            W = samples[n, nodes]
             models = [fit_rbf(W[:, F.TIP], W[:, F.THETA])] + [mlps[n, nodes, name] for name in MLP_ARCHITECTURES]
             for model in models:
                 for t in tests:
