@@ -233,8 +233,9 @@ class PSOM:
             pull = 1e-6 * scale / span
             outside[held] = np.any((on_lo[held] & (g > pull)) | (on_hi[held] & (g < -pull)), axis=1)
         cost = out[1]
-        if schedule is not None and max_iter < schedule.shape[0] - 1:
-            # the iterations ended before the schedule reached its final row:
+        if schedule is not None and max_iter < schedule.shape[0]:
+            # the iterations ended before the final row was in force (iteration
+            # t uses row t, so max_iter = T - 1 still ends on row T - 2):
             # report the cost under the final weights, as documented
             cost = ((w - x2) ** 2) @ schedule[-1]
         res = CompletionResult(w, best_s, cost, out[2], outside, out[3], out[4])

@@ -63,6 +63,19 @@ def test_schedule_cost_is_under_the_final_weights_when_iterations_end_early(net,
     assert res.cost == pytest.approx(((res.x - x)[2:] ** 2).sum(), rel=1e-12)
 
 
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+@pytest.mark.parametrize("steps", [1, 3, 8])
+def test_schedule_cost_is_under_the_final_weights_when_max_iter_is_the_schedule_length(net, engine, steps):
+    # iteration t uses row t: with max_iter = T - 1 the last iteration ran on row T - 2
+    net.engine = engine
+    x = _map(np.array([[0.3, 0.6], [0.8, 0.2]]))
+    q = x + [0.3, -0.2, 0.0, 0.0]
+    sch = psom.Schedule.decay([0, 0, 1, 1], [1, 1, 0, 0], steps=steps)
+    for max_iter in (steps, steps + 1):
+        res = net.complete(q, sch, max_iter=max_iter, max_restarts=0)
+        np.testing.assert_allclose(res.cost, ((res.x - q)[:, 2:] ** 2).sum(axis=1), rtol=1e-9, atol=1e-300)
+
+
 # -- construction --------------------------------------------------------------
 
 def test_complex_axes_are_a_type_error():
