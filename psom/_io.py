@@ -16,7 +16,10 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import tempfile
+import zipfile
+import zlib
 
 import numpy as np
 
@@ -92,28 +95,32 @@ def load(path):
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:  # truncated, bad CRC
         raise ValueError(f"path {path!r} is not a readable .npz file ({type(e).__name__})") from None
     except (AttributeError, TypeError):  # a plain .npy array: np.load gives no archive
         raise ValueError(f"path {path!r} is not a .npz archive") from None
     if _text(data.get("format")) != FORMAT:
         raise ValueError(f"path {path!r} is not a {FORMAT} file")
-    m = sum(1 for k in data if k.startswith("axis_"))
+    m = sum(1 for k in data if re.fullmatch(r"axis_\d+", k))
     missing = [k for k in ("kind", "weights", "margin", *(f"axis_{i}" for i in range(m))) if k not in data]
     if missing:
         raise ValueError(f"path {path!r}: {FORMAT} file lacks {', '.join(missing)}")
     axes = [data[f"axis_{i}"] for i in range(m)]
     kind = _text(data["kind"])
     margin = _scalar(data, "margin", path)
-    if kind == "LocalPSOM":
-        if "window" not in data:
-            raise ValueError(f"path {path!r}: a LocalPSOM file lacks window")
-        window = _scalar(data, "window", path, int)
-        max_shifts = _scalar(data, "max_shifts", path, int) if "max_shifts" in data else 4
-        return LocalPSOM(axes, data["weights"], window=window, margin=margin, max_shifts=max_shifts)
-    if kind == "PSOM":
+    if kind not in ("PSOM", "LocalPSOM"):
+        raise ValueError(f"unknown network kind {kind!r} in {path!r}")
+    try:
+        if kind == "LocalPSOM":
+            if "window" not in data:
+                raise ValueError("a LocalPSOM file lacks window")
+            window = _scalar(data, "window", path, int)
+            max_shifts = _scalar(data, "max_shifts", path, int) if "max_shifts" in data else 4
+            return LocalPSOM(axes, data["weights"], window=window, margin=margin, max_shifts=max_shifts)
         return PSOM(axes, data["weights"], margin=margin)
-    raise ValueError(f"unknown network kind {kind!r} in {path!r}")
+    except (TypeError, ValueError) as e:  # the file's content, not the caller's argument: a ValueError naming the file
+        msg = str(e)
+        raise ValueError(msg if msg.startswith(f"path {path!r}") else f"path {path!r}: {msg}") from None
 
 
 def _path(path):

@@ -180,6 +180,27 @@ def test_load_and_save_bad_paths(tmp_path, net):
         psom.save("not a network", tmp_path / "x.npz")
 
 
+def test_load_refuses_corrupt_and_foreign_files_with_value_error(tmp_path, net):
+    net.save(tmp_path / "good.npz")
+    raw = (tmp_path / "good.npz").read_bytes()
+    (tmp_path / "truncated.npz").write_bytes(raw[:200])
+    flipped = bytearray(raw)
+    at = raw.find(b"weights.npy") + 200  # inside the weights' data: a bad CRC
+    flipped[at] ^= 0xFF
+    (tmp_path / "crc.npz").write_bytes(bytes(flipped))
+    for name in ("truncated.npz", "crc.npz"):
+        with pytest.raises(ValueError, match="not a readable .npz"):
+            psom.load(tmp_path / name)
+    # wrong content reaches the constructor: still a ValueError that names the file
+    for name, kw in (("strings.npz", dict(weights=np.array(["a", "b", "c"]))),
+                     ("shape.npz", dict(weights=np.zeros((2, 2))))):
+        with pytest.raises(ValueError, match=name):
+            psom.load(_npz(tmp_path / name, **kw))
+    # an entry merely starting with axis_ is not an axis
+    back = psom.load(_npz(tmp_path / "extra.npz", axis_notes=np.arange(3.0)))
+    assert back.m == 1
+
+
 def test_local_psom_round_trip_keeps_max_shifts(tmp_path):
     loc = psom.LocalPSOM.from_function([np.linspace(0, 1, 5)] * 2, _map, window=3, max_shifts=2)
     loc.save(tmp_path / "l.npz")
