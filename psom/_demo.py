@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 
+from ._cli import check_seed
 from ._nodes import chebyshev_nodes
 from ._psom import PSOM
 
@@ -24,7 +25,7 @@ def _polar(s):
 def run(args):
     axes = [chebyshev_nodes(4, 1.0, 2.0), chebyshev_nodes(4, 0.0, 1.5), chebyshev_nodes(4, 0.0, 1.0)]
     net = PSOM.from_function(axes, _polar)
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(check_seed(args.seed))
     S = rng.uniform([1.0, 0.0, 0.0], [2.0, 1.5, 1.0], (1000, 3))
     truth = _polar(S)
     fwd = net.complete(np.where([1, 1, 1, 0, 0, 0], truth, np.nan), [1, 1, 1, 0, 0, 0])

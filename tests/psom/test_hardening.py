@@ -278,6 +278,24 @@ def test_argparse_errors_are_one_line(capsys, argv):
     assert "error:" in err and err.count("\n") == 1 and "Traceback" not in err
 
 
+def test_demo_refuses_a_negative_seed_in_one_line(capsys):
+    assert main(["demo", "--seed", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("psom demo: error: --seed") and err.count("\n") == 1
+
+
+def test_demo_json_is_deterministic_and_accurate(capsys):
+    import json
+
+    runs = []
+    for _ in range(2):
+        assert main(["demo", "--json", "--seed", "3"]) == 0
+        runs.append(json.loads(capsys.readouterr().out))
+    assert runs[0] == runs[1]
+    assert runs[0]["queries"] == 1000 and runs[0]["inverse_converged_fraction"] == 1.0
+    assert runs[0]["forward_max_error"] < 1e-2 and runs[0]["inverse_max_error"] < 1e-2
+
+
 def test_saved_files_get_the_mode_of_a_plain_open(tmp_path):
     import os
     import stat
