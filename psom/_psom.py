@@ -591,6 +591,14 @@ class LocalPSOM(PSOM):
             todo = todo[moved & ~back]
             if todo.size == 0:
                 break
+        # A search that ended with its window still moving (max_shifts spent,
+        # or ping-pong between two cells) scored s* on the window it ran in,
+        # while the local manifold at s* is the new window's: score it there,
+        # so that cost describes the returned x and the restarts see it.
+        Hs, Wl = self._local(s.T, self._window_start(s.T), derivative=False, cols=cols)
+        r = np.matmul(Hs[:, None, :], Wl)[:, 0].T - x
+        p_final = P if table is None else table[-1][:, None]
+        cost = (p_final * r * r).sum(0)
         return s, cost, conv, n_iter
 
     def _manifold_for(self, s):

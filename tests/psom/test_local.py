@@ -47,3 +47,19 @@ def test_local_inverse_on_a_large_grid(k, curved):
 def test_window_larger_than_grid_is_rejected():
     with pytest.raises(ValueError, match="window"):
         psom.LocalPSOM([np.linspace(0, 1, 3)] * 2, np.zeros((3, 3, 1)), window=4)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_cost_is_that_of_the_returned_x_when_the_window_moved_last(k):
+    """cost = sum_k p_k (x_k - w_k(s*))^2 with w the local manifold at s*, also where the search ended on a window move."""
+    axes = [np.linspace(0, 1, 8)] * 2
+
+    def g(s):
+        return np.c_[s, np.sin(3 * s[:, 0]) * np.cos(2 * s[:, 1]), s[:, 0] * np.exp(s[:, 1])]
+
+    local = psom.LocalPSOM.from_function(axes, g, window=k)
+    x = g(np.random.default_rng(0).uniform(0, 1, (600, 2)))
+    p = np.array([0, 0, 1, 1.0])
+    res = local.complete(np.where(p > 0, x, np.nan), p)
+    np.testing.assert_allclose(res.x, local.manifold(res.s), atol=1e-14)
+    np.testing.assert_allclose(res.cost, ((res.x - x)[:, 2:] ** 2).sum(axis=1), rtol=1e-9, atol=1e-20)
