@@ -89,7 +89,7 @@ def validate_axes(axes, name="axes"):
             raise ValueError(f"{name}[{i}] has repeated node coordinates")
         if np.any(d < 0):
             raise ValueError(f"{name}[{i}] must be strictly increasing")
-        out.append(a)
+        out.append(a.copy())  # the caller's array may be float already: do not share it
     return tuple(out)
 
 

@@ -94,3 +94,15 @@ def test_empty_batches_nan_starts_and_complex_weights_are_refused():
     # NaN stays allowed where it belongs: the output components of a query
     res = net.complete(np.array([0.1, 0.2, np.nan, np.nan]), np.array([1.0, 1.0, 0.0, 0.0]))
     assert np.all(np.isfinite(res.x))
+
+
+def test_network_does_not_share_the_callers_axis_arrays():
+    a, b = np.linspace(0, 1, 4), np.linspace(0, 1, 3)
+    W = np.random.default_rng(0).normal(size=(4, 3, 2))
+    net = psom.PSOM([a, b], W)
+    s = np.array([0.4, 0.7])
+    before = net.manifold(s)
+    a *= 2.0  # the caller reuses its buffer
+    W[:] = 0.0
+    np.testing.assert_array_equal(net.axes[0], np.linspace(0, 1, 4))
+    np.testing.assert_array_equal(net.manifold(s), before)
