@@ -655,10 +655,7 @@ def _non_negative(v, name):
 
 
 def _validate_margin(margin):
-    try:
-        margin = float(margin)
-    except (TypeError, ValueError):
-        raise TypeError(f"margin must be a number, got {type(margin).__name__}") from None
+    margin = real_number(margin, "margin")  # not float(): that takes "0.1" and True
     if not np.isfinite(margin) or margin < 0:
         raise ValueError(f"margin must be finite and >= 0, got {margin}")
     return margin

@@ -106,3 +106,11 @@ def test_network_does_not_share_the_callers_axis_arrays():
     W[:] = 0.0
     np.testing.assert_array_equal(net.axes[0], np.linspace(0, 1, 4))
     np.testing.assert_array_equal(net.manifold(s), before)
+
+
+@pytest.mark.parametrize("margin", ["0.1", True, [0.1]])
+def test_margin_must_be_a_number(net, margin):
+    with pytest.raises(TypeError, match="margin must be a number"):
+        psom.PSOM(net.axes, net.weights, margin=margin)
+    with pytest.raises(TypeError, match="margin must be a number"):
+        net.complete(np.zeros(5), np.ones(5), margin=margin)
