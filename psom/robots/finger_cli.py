@@ -149,9 +149,8 @@ def _compare(args):
 
 
 def _key(row):
-    lab = row["method"]
-    if row["method"] in ("psom", "local-psom", "rbf"):
-        lab += f" {row['nodes'][:4]}"
+    # every method runs on both node kinds' samples: without the kind two MLP rows would share one label
+    lab = f"{row['method']} {row['nodes'][:4]}"
     if row.get("local"):
         lab += f" {row['local']}^3"
     return lab
@@ -171,7 +170,8 @@ def format_table(rows, test, key="mean_error_mm", fmt="{:8.3f}"):
         line = f"{lab:22s}"
         for n in ns:
             r = cell.get((lab, n))
-            line += f"{'':>18s}" if r is None else f"{fmt.format(r[key]):>9s} |{r['nrms']:7.4f}"
+            nrms = "n/a" if r is None or r["nrms"] is None else f"{r['nrms']:7.4f}"
+            line += f"{'':>18s}" if r is None else f"{fmt.format(r[key]):>9s} |{nrms:>7s}"
         out.append(line)
     return "\n".join(out)
 
@@ -182,14 +182,16 @@ def _against_baselines(rs, nodes):
     base = [r for r in rs if r["n"] == 3 and r["method"] not in ("psom", "local-psom") and r["nodes"] == nodes]
     if not (ps and base):
         return {}
-    best_nrms = min(base, key=lambda r: r["nrms"])
+    # NRMS is None where the test targets do not spread (one point): no NRMS ranking or ratio then
+    with_nrms = [r for r in base if r["nrms"] is not None]
+    best_nrms = min(with_nrms, key=lambda r: r["nrms"]) if with_nrms else None
     best_err = min(base, key=lambda r: r["mean_error_mm"])
     return {
         "psom_3x3x3_mean_error_mm": ps["mean_error_mm"], "psom_3x3x3_nrms": ps["nrms"],
         "psom_3x3x3_relative_error_percent": ps["relative_error_percent"],
-        "best_baseline_nrms": {"method": best_nrms["method"], "nrms": best_nrms["nrms"]},
+        "best_baseline_nrms": None if best_nrms is None else {"method": best_nrms["method"], "nrms": best_nrms["nrms"]},
         "best_baseline_error": {"method": best_err["method"], "mean_error_mm": best_err["mean_error_mm"]},
-        "nrms_ratio": best_nrms["nrms"] / ps["nrms"],
+        "nrms_ratio": None if best_nrms is None or not ps["nrms"] else best_nrms["nrms"] / ps["nrms"],
         "error_ratio": best_err["mean_error_mm"] / ps["mean_error_mm"],
         "baselines": sorted({r["method"] for r in base}),
     }
@@ -225,20 +227,27 @@ def summarise(rows):
     return out
 
 
+def _fmt(value, spec):
+    return "n/a" if value is None else format(value, spec)
+
+
 def summary_lines(summary):
     lines = []
     for test, s in summary.items():
+        # an NRMS is None where the test targets do not spread (one point): printed as n/a
         if "nrms_ratio" in s:
+            best = s["best_baseline_nrms"] or {"nrms": None, "method": "n/a"}
             lines.append(
                 f"{test}: 3x3x3 PSOM {s['psom_3x3x3_mean_error_mm']:.2f} mm ({s['psom_3x3x3_relative_error_percent']:.2f} %), "
-                f"NRMS {s['psom_3x3x3_nrms']:.3f}; best baseline NRMS {s['best_baseline_nrms']['nrms']:.3f} "
-                f"({s['best_baseline_nrms']['method']}): ratio {s['nrms_ratio']:.1f}x (paper {s['paper_nrms_ratio']:g}x); "
+                f"NRMS {_fmt(s['psom_3x3x3_nrms'], '.3f')}; best baseline NRMS {_fmt(best['nrms'], '.3f')} "
+                f"({best['method']}): ratio {_fmt(s['nrms_ratio'], '.1f')}x (paper {s['paper_nrms_ratio']:g}x); "
                 f"error ratio {s['error_ratio']:.1f}x vs {s['best_baseline_error']['method']}")
         c = s.get("chebyshev_3x3x3")
         if c:
+            best = c["best_baseline_nrms"] or {"method": "n/a"}
             lines.append(
                 f"{test}: on the Chebyshev 27 samples: PSOM {c['psom_3x3x3_mean_error_mm']:.2f} mm, NRMS "
-                f"{c['psom_3x3x3_nrms']:.3f}; NRMS ratio {c['nrms_ratio']:.1f}x vs {c['best_baseline_nrms']['method']}, "
+                f"{_fmt(c['psom_3x3x3_nrms'], '.3f')}; NRMS ratio {_fmt(c['nrms_ratio'], '.1f')}x vs {best['method']}, "
                 f"error ratio {c['error_ratio']:.1f}x vs {c['best_baseline_error']['method']}")
         if "chebyshev_5_relative_error_percent" in s:
             lines.append(f"{test}: Chebyshev 5x5x5 PSOM relative error {s['chebyshev_5_relative_error_percent']:.3f} %")

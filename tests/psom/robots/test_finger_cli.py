@@ -102,3 +102,35 @@ def test_json_is_strict_and_seeds_are_checked(capsys):
     assert out["nrms"] is None and out["mean_error_mm"] > 0
     assert main(["finger", "--test", "random", "--seed", "-1"]) == 2
     assert "--seed" in capsys.readouterr().err
+
+
+def _row(method, nodes, err, nrms, local=None):
+    return {"method": method, "n": 3, "nodes": nodes, "local": local, "test": "random", "mean_error_mm": err,
+            "nrms": nrms, "relative_error_percent": err / 1.5, "us_per_query": 10.0}
+
+
+def test_compare_table_keeps_each_baseline_per_node_kind():
+    from psom.robots.finger_cli import format_table
+
+    rows = [_row("psom", "equidistant", 3.0, 0.2), _row("psom", "chebyshev", 2.0, 0.1),
+            _row("mlp-3-50-3", "equidistant", 8.5, 0.31), _row("mlp-3-50-3", "chebyshev", 7.1, 0.28)]
+    lines = format_table(rows, "random").splitlines()[2:]
+    mlp = [line for line in lines if line.startswith("mlp-3-50-3")]
+    # one line per node kind, each with its own samples' figures (not one label the later row overwrote)
+    assert len(mlp) == 2 and "equi" in mlp[0] and "8.500" in mlp[0] and "cheb" in mlp[1] and "7.100" in mlp[1]
+
+
+def test_compare_summary_without_nrms_does_not_crash():
+    from psom.robots.finger_cli import format_table, summarise, summary_lines
+
+    # one test point: every NRMS is None (no spread to divide by)
+    rows = [_row("psom", "equidistant", 3.0, None), _row("rbf", "equidistant", 6.0, None),
+            _row("mlp-3-50-3", "equidistant", 9.0, None)]
+    s = summarise(rows)["random"]
+    assert s["nrms_ratio"] is None and s["best_baseline_nrms"] is None
+    assert s["error_ratio"] == pytest.approx(2.0) and s["best_baseline_error"]["method"] == "rbf"
+    assert "ratio n/ax" in summary_lines({"random": s})[0]
+    assert "n/a" in format_table(rows, "random")
+    # where some NRMS exist, the best is ranked among those
+    rows[2]["nrms"] = 0.5
+    assert summarise(rows)["random"]["best_baseline_nrms"] == {"method": "mlp-3-50-3", "nrms": 0.5}
