@@ -123,7 +123,8 @@ class Cylinder:
     the cylinder length ``l = sqrt(a^2 + b^2 - 2 a b cos(phi))`` and the piston
     position is ``c = l(theta) - l(theta_min)``, the stroke from the piston's
     position at the lower joint limit.  All values in mm and degrees; the
-    arm angle stays inside (0, 180) deg, so ``c`` is monotonic in ``theta``.
+    arm angle stays inside (0, 180) deg, so ``c`` is monotonic in ``theta``
+    (:func:`pistons` refuses joint ranges that would take it outside).
     """
 
     a: float
@@ -199,16 +200,32 @@ def _joints(theta_deg):
     return t
 
 
+def _cylinders():
+    """The current :data:`CYLINDERS`, checked against the current joint ranges.
+
+    Outside (0, 180) deg of arm angle the cylinder length turns back (it is
+    longest at 180 deg), so two joint angles would share one piston position
+    and :func:`joints_from_pistons` would return the wrong one: refused.
+    """
+    cyls = _constant("CYLINDERS")
+    for name, cyl, (lo, hi) in zip(JOINT_NAMES, cyls, _ranges()):
+        if not (0.0 < cyl.phi0 + lo and cyl.phi0 + hi < 180.0):
+            raise ValueError(f"the {name} cylinder's arm angle phi0 + theta runs through {cyl.phi0 + lo:g}..{cyl.phi0 + hi:g} "
+                             f"deg over JOINT_RANGES_DEG; it must stay inside (0, 180) deg for the piston to determine "
+                             f"the joint (change CYLINDER_GEOMETRY's phi0 or the range)")
+    return cyls
+
+
 def pistons(theta_deg):
     """Piston positions ``c`` (mm) of joint angles ``theta`` (deg), (..., 3) -> (..., 3)."""
     t = _joints(theta_deg)
-    return np.stack([cyl.piston(t[..., i]) for i, cyl in enumerate(_constant("CYLINDERS"))], axis=-1)
+    return np.stack([cyl.piston(t[..., i]) for i, cyl in enumerate(_cylinders())], axis=-1)
 
 
 def joints_from_pistons(c_mm):
     """Joint angles (deg) of piston positions (mm): the exact inverse of :func:`pistons`."""
     c = _joints(c_mm)
-    return np.stack([cyl.angle(c[..., i]) for i, cyl in enumerate(_constant("CYLINDERS"))], axis=-1)
+    return np.stack([cyl.angle(c[..., i]) for i, cyl in enumerate(_cylinders())], axis=-1)
 
 
 def tip(theta_deg):

@@ -70,6 +70,26 @@ def test_piston_strokes_and_round_trip():
     assert np.allclose(F.joints_from_pistons(F.pistons(T)), T, atol=1e-9)
 
 
+def test_a_range_past_the_cylinders_fold_is_refused(monkeypatch):
+    # distal arm angle 50 + 150 = 200 deg: past 180 the cylinder shortens again, so the piston of 140 deg
+    # equals that of 120 deg and joints_from_pistons returned 120 silently
+    ranges = F.JOINT_RANGES_DEG.copy()
+    ranges[2, 1] = 150.0
+    monkeypatch.setattr(F, "JOINT_RANGES_DEG", ranges)
+    with pytest.raises(ValueError, match="distal cylinder.*inside \\(0, 180\\)"):
+        F.pistons([0.0, 30.0, 140.0])
+    with pytest.raises(ValueError, match="distal cylinder"):
+        F.joints_from_pistons([0.0, 0.0, 5.0])
+    with pytest.raises(ValueError, match="distal cylinder"):
+        F.training_set(3)
+    # a phi0 that keeps the arm angle inside (0, 180) makes the same range valid again
+    geometry = list(F.CYLINDER_GEOMETRY)
+    geometry[2] = (7.0, 30.0, 20.0)
+    monkeypatch.setattr(F, "CYLINDER_GEOMETRY", tuple(geometry))
+    T = np.array([[0.0, 30.0, 120.0], [0.0, 30.0, 140.0]])
+    np.testing.assert_allclose(F.joints_from_pistons(F.pistons(T)), T, atol=1e-9)
+
+
 def test_embedding_orders_theta_c_r():
     T = F.random_test_set(5, seed=2)
     X = F.embed(T)
