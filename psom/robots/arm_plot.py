@@ -38,20 +38,38 @@ def draw_track(ax, theta, path, title="", every=None, strobes=12):
     tips = pts[:, -1]
     ax.plot(*np.vstack([tips, tips[:1]]).T, color="#55a868", lw=1.2)
     ax.set_title(title, fontsize=8, pad=0)
-    ax.set_xlim(0.0, 0.7)
-    ax.set_ylim(-0.35, 0.35)
-    ax.set_zlim(0.0, 0.7)
+    limits = _limits(np.vstack([pts.reshape(-1, 3), path]))
+    for setter, (lo, hi) in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), limits):
+        setter(lo, hi)
     ax.set_box_aspect((1.0, 1.0, 1.0), zoom=1.2)
     ax.view_init(elev=12, azim=-78)
     ax.tick_params(labelsize=6, pad=0)
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(_locator())
+        axis.set_major_locator(_locator(limits[0, 1] - limits[0, 0]))
 
 
-def _locator():
-    from matplotlib.ticker import MultipleLocator
+#: The view box (m) of the default arm and path; a larger arm widens it.
+VIEW_BOX = ((0.0, 0.7), (-0.35, 0.35), (0.0, 0.7))
 
-    return MultipleLocator(0.2)
+
+def _limits(points):
+    """Axis limits (m) holding :data:`VIEW_BOX` and every point: a cube, as the box aspect is 1:1:1.
+
+    Fixed limits alone cut off an arm of other link lengths (or a path placed elsewhere).
+    """
+    box = np.array(VIEW_BOX, dtype=float)
+    lo = np.minimum(box[:, 0], np.nanmin(points, axis=0))
+    hi = np.maximum(box[:, 1], np.nanmax(points, axis=0))
+    if np.all(lo == box[:, 0]) and np.all(hi == box[:, 1]):
+        return box                      # the default arm: the README's view, unchanged
+    half, mid = (hi - lo).max() / 2.0, (lo + hi) / 2.0
+    return np.stack([mid - half, mid + half], axis=1)
+
+
+def _locator(span=0.7):
+    from matplotlib.ticker import MaxNLocator, MultipleLocator
+
+    return MultipleLocator(0.2) if span <= 0.7 + 1e-9 else MaxNLocator(4)  # 0.2 m ticks in the default view
 
 
 def panels_figure(panels, path, fname, ncols=None, title=None, panel_size=2.6, dpi=80):
