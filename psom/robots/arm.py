@@ -637,9 +637,23 @@ def evaluate(path, track, goal, optimum=None):
     return out
 
 
+def _names(values, choices, name):
+    """``values`` (a name or a sequence of names, at least one) as a tuple, each one of ``choices``."""
+    values = (values,) if isinstance(values, str) else tuple(values)
+    if not values:
+        raise ValueError(f"{name} must name at least one of {choices}")
+    for v in values:
+        if v not in choices:
+            raise ValueError(f"{name} must be drawn from {choices}, got {v!r}")
+    return values
+
+
 def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_deg=75.0,
                nodes="chebyshev", baseline=True):
     """Track the ellipse in each mode and schedule (and with the DLS baseline); the full report.
+
+    ``modes`` and ``schedules`` are names from :data:`MODES` and
+    :data:`SCHEDULES` (one name or a sequence of them).
 
     Returns
     -------
@@ -654,6 +668,7 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
         ``(mode, schedule) -> Track`` of every run, for figures.
     path : (n_points, 3) array
     """
+    modes, schedules = _names(modes, MODES, "modes"), _names(schedules, SCHEDULES, "schedules")
     t0 = time.perf_counter()
     net = build_psom(5, nodes)
     build_s = time.perf_counter() - t0

@@ -226,3 +226,19 @@ def test_changed_constants_are_followed_everywhere(monkeypatch):
         assert np.all((tr.theta >= arm.LIMITS[:, 0] - 1e-9) & (tr.theta <= arm.LIMITS[:, 1] + 1e-9))
     monkeypatch.undo()
     assert arm.REACH_M == pytest.approx(0.85) and np.allclose(arm.HOME, np.radians([0.0, 50.0, 50.0, 50.0]))
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(modes=("lazy", "sideways")), "modes must be drawn from"),   # was a KeyError
+    (dict(modes=()), "modes must name at least one"),
+    (dict(schedules=()), "schedules must name at least one"),        # was a report without the goal modes' rows
+    (dict(schedules=("both",)), "schedules must be drawn from"),
+])
+def test_experiment_rejects_bad_modes_and_schedules(kw, message):
+    with pytest.raises(ValueError, match=message):
+        arm.experiment(n_points=8, baseline=False, **kw)
+
+
+def test_experiment_takes_one_mode_by_name():
+    report, _, _ = arm.experiment(modes="flat", schedules="decay", n_points=8, baseline=False)
+    assert [(r["mode"], r["schedule"]) for r in report["modes"]] == [("flat", "decay")]
