@@ -61,6 +61,7 @@ leave such points out.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -299,6 +300,8 @@ def node_axes(n, nodes="equidistant"):
     counts = (n,) * 3 if np.ndim(n) == 0 else tuple(n)
     if len(counts) != 3:
         raise ValueError(f"n must be an int or three ints, got {n!r}")
+    if not all(isinstance(k, numbers.Integral) and not isinstance(k, bool) for k in counts):
+        raise TypeError(f"n must be an int or three ints, got {n!r}")  # 2.5 would silently become 2
     if nodes == "equidistant":
         make = equidistant_nodes
     elif nodes == "chebyshev":
@@ -339,6 +342,8 @@ def build_psom(n, nodes="equidistant", local=None):
     """The finger's PSOM (or LocalPSOM with a ``local`` x local x local window) from n^3 samples."""
     from .._psom import PSOM, LocalPSOM
 
+    if local is not None and (not isinstance(local, numbers.Integral) or isinstance(local, bool)):
+        raise TypeError(f"local must be an int (the window's nodes per axis) or None, got {local!r}")
     axes, W = training_set(n, nodes)
     margin = search_margin(axes)
     if local is None:

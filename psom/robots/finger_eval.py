@@ -166,6 +166,9 @@ def evaluate_psom(n=3, nodes="equidistant", local=None, test="grid", points=500,
                   repeats=1, with_multiway=True, net=None, return_outputs=False):
     """One PSOM (``local=None``) or Local PSOM row of the table, as a dict.
 
+    ``n`` is the nodes per joint of the training grid (an int, or three ints
+    for a grid of other counts per joint, as :func:`~psom.robots.finger.node_axes`).
+
     Returns the row (``method``, ``n``, ``nodes``, ``local``, ``test`` and the
     :func:`metrics`, plus ``converged_fraction`` and ``outside_fraction`` of
     the completions, ``build_ms`` and, with ``with_multiway``, ``multiway``).
@@ -180,8 +183,9 @@ def evaluate_psom(n=3, nodes="equidistant", local=None, test="grid", points=500,
     build = time.perf_counter() - t0
     res, seconds = _timed(lambda: psom_inverse(net, r), repeats)
     theta = res.x[:, F.THETA]
-    row = {"method": "psom" if local is None else "local-psom", "n": int(n), "nodes": nodes,
-           "local": None if local is None else int(local), "test": test}
+    row = {"method": "psom" if local is None else "local-psom",
+           "n": int(n) if np.ndim(n) == 0 else [int(k) for k in n],   # n x n x n, or nodes per joint
+           "nodes": nodes, "local": None if local is None else int(local), "test": test}
     row.update(metrics(theta, theta_true, seconds))
     row["converged_fraction"] = float(np.mean(res.converged))
     row["outside_fraction"] = float(np.mean(res.outside))

@@ -101,3 +101,20 @@ def test_mlps_trained_in_worker_processes_are_the_same():
     for a, b, (name, r, _) in zip(here, there, jobs):
         assert a.name == b.name == name and a.info["seed_losses"] == b.info["seed_losses"]
         assert np.array_equal(a.predict(r), b.predict(r))
+
+
+def test_non_integer_node_counts_and_windows_are_refused():
+    # 2.5 nodes per joint and a 2.7 window were truncated to 2 without a word
+    with pytest.raises(TypeError, match="n must be an int"):
+        F.node_axes(2.5)
+    with pytest.raises(TypeError, match="n must be an int"):
+        E.evaluate_psom(n=2.5, with_multiway=False)
+    with pytest.raises(TypeError, match="local must be an int"):
+        F.build_psom(3, local=2.7)
+    assert len(F.node_axes(np.int64(3))[0]) == 3
+
+
+def test_evaluate_psom_with_nodes_per_joint():
+    # a (3, 4, 5) grid builds and evaluates; the row reports the counts (it crashed in int(n) after the work)
+    row = E.evaluate_psom(n=(3, 4, 5), test="random", points=20, with_multiway=False)
+    assert row["n"] == [3, 4, 5] and row["test_points"] == 20 and row["mean_error_mm"] < 5.0
