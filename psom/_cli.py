@@ -12,6 +12,7 @@ import importlib
 import math
 import os
 import sys
+import tempfile
 
 
 class UsageError(Exception):
@@ -64,6 +65,11 @@ def check_figure(path, force=False, option="--figure"):
         raise UsageError(f"{option}: folder {folder} {what}")
     if not os.access(folder, os.W_OK | os.X_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
         raise UsageError(f"{option}: {path!r} is not writable")
+    try:  # os.access says yes to root and knows nothing of read-only mounts: try the folder itself
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as e:
+        raise UsageError(f"{option}: folder {folder} is not writable ({e.strerror or type(e).__name__})") from None
     return path
 
 

@@ -134,3 +134,23 @@ def test_compare_summary_without_nrms_does_not_crash():
     # where some NRMS exist, the best is ranked among those
     rows[2]["nrms"] = 0.5
     assert summarise(rows)["random"]["best_baseline_nrms"] == {"method": "mlp-3-50-3", "nrms": 0.5}
+
+
+@pytest.mark.parametrize("command", ["finger", "arm"])
+def test_figure_in_an_unwritable_folder_is_refused_up_front(command, tmp_path, capsys):
+    # os.access grants root everything: /proc (or a read-only folder for other users) was only found out
+    # when the figure was saved, after the whole run, with a FileNotFoundError traceback
+    import os
+
+    if os.geteuid() == 0:
+        if not os.path.isdir("/proc/self"):
+            pytest.skip("needs /proc when run as root")
+        target = "/proc/f.png"
+    else:
+        folder = tmp_path / "ro"
+        folder.mkdir()
+        folder.chmod(0o555)
+        target = str(folder / "f.png")
+    assert main([command, "--figure", target, "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"psom {command}: error: --figure") and "writable" in err and err.count("\n") == 1
