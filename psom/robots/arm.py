@@ -121,12 +121,22 @@ __getattr__, _constant = derived_constants(globals(), _DERIVED, __name__)
 
 
 def _limits():
-    return np.asarray(_constant("LIMITS"), dtype=float).reshape(4, 2)
+    """The current joint ranges in radians, (4, 2), checked: finite, lower < upper."""
+    name = "LIMITS" if "LIMITS" in globals() else "JOINT_RANGES_DEG"
+    lim = np.asarray(_constant("LIMITS"), dtype=float)
+    if lim.size != 8:
+        raise ValueError(f"{name} must hold four (lower, upper) pairs, got shape {lim.shape}")
+    lim = lim.reshape(4, 2)
+    if not (np.all(np.isfinite(lim)) and np.all(lim[:, 0] < lim[:, 1])):
+        shown = lim if name == "LIMITS" else np.degrees(lim)
+        raise ValueError(f"{name} must hold finite (lower, upper) pairs with lower < upper, got {shown.tolist()}")
+    return lim
 
 
 def _ranges_deg():
     """The joint ranges in degrees, (4, 2): :data:`JOINT_RANGES_DEG`, or an assigned ``LIMITS``."""
-    return np.degrees(_limits()) if "LIMITS" in globals() else np.asarray(JOINT_RANGES_DEG, dtype=float).reshape(4, 2)
+    lim = _limits()
+    return np.degrees(lim) if "LIMITS" in globals() else np.asarray(JOINT_RANGES_DEG, dtype=float).reshape(4, 2)
 
 
 def _home(home):

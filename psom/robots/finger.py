@@ -173,6 +173,8 @@ def _ranges():
     r = np.asarray(JOINT_RANGES_DEG, dtype=float)
     if r.shape != (3, 2):
         raise ValueError(f"JOINT_RANGES_DEG must have shape (3, 2), got {r.shape}")
+    if not (np.all(np.isfinite(r)) and np.all(r[:, 0] < r[:, 1])):
+        raise ValueError(f"JOINT_RANGES_DEG must hold finite (lower, upper) pairs with lower < upper, got {r.tolist()}")
     return r
 
 

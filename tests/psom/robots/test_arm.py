@@ -242,3 +242,16 @@ def test_experiment_rejects_bad_modes_and_schedules(kw, message):
 def test_experiment_takes_one_mode_by_name():
     report, _, _ = arm.experiment(modes="flat", schedules="decay", n_points=8, baseline=False)
     assert [(r["mode"], r["schedule"]) for r in report["modes"]] == [("flat", "decay")]
+
+
+@pytest.mark.parametrize("ranges", [
+    [[50.0, -50.0], [0.0, 100.0], [0.0, 100.0], [0.0, 100.0]],     # reversed
+    [[-50.0, 50.0], [0.0, 0.0], [0.0, 100.0], [0.0, 100.0]],       # empty
+    [[-50.0, 50.0], [0.0, 100.0], [np.nan, 100.0], [0.0, 100.0]],  # not finite
+])
+def test_bad_joint_ranges_are_named(monkeypatch, ranges):
+    monkeypatch.setattr(arm, "JOINT_RANGES_DEG", np.array(ranges))
+    for call in (arm.node_axes, arm.build_psom, lambda: arm.mode_goal("angle", 4, 50.0), lambda: arm.track_dls(
+            arm.elliptical_path(4)), lambda: arm.self_motion(np.array([0.5, 0.0, 0.35]))):
+        with pytest.raises(ValueError, match="JOINT_RANGES_DEG must hold finite"):
+            call()

@@ -224,3 +224,16 @@ def test_changed_constants_are_followed_everywhere(monkeypatch):
 
 
 D10, D60 = np.radians(10.0), np.radians(60.0)
+
+
+@pytest.mark.parametrize("ranges", [
+    [[15.0, -15.0], [0.0, 90.0], [0.0, 90.0]],       # reversed: numpy's "high - low < 0" from the test set
+    [[-15.0, 15.0], [0.0, 90.0], [np.nan, 90.0]],    # not finite: an OverflowError
+    [[-15.0, 15.0], [45.0, 45.0], [0.0, 90.0]],      # empty
+])
+def test_bad_joint_ranges_are_named(monkeypatch, ranges):
+    monkeypatch.setattr(F, "JOINT_RANGES_DEG", np.array(ranges))
+    for call in (F.random_test_set, F.grid_test_set, lambda: F.training_set(3), F.workspace_length,
+                 lambda: F.pistons(np.zeros(3))):
+        with pytest.raises(ValueError, match="JOINT_RANGES_DEG must hold finite"):
+            call()
