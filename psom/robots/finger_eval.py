@@ -121,16 +121,24 @@ def _timed(fn, repeats=1):
     return out, best
 
 
-def _query(r_or_theta, p):
-    x = np.full((len(r_or_theta), 9), np.nan)
+def _query(values, p, name):
+    """The (..., 9) completion queries with ``values`` (shape (k,) or (N, k)) in the k components ``p`` selects."""
     cols = np.flatnonzero(p)
-    x[:, cols] = r_or_theta
+    v = np.asarray(values, dtype=float)
+    if v.ndim not in (1, 2) or v.shape[-1] != len(cols):
+        # a single (3,) target used to broadcast into three identical queries
+        raise ValueError(f"{name} must have shape ({len(cols)},) or (N, {len(cols)}), got {v.shape}")
+    x = np.full(v.shape[:-1] + (9,), np.nan)
+    x[..., cols] = v
     return x
 
 
 def psom_inverse(net, r):
-    """Inverse kinematics by completion: fingertip targets (mm) -> CompletionResult (``.x`` = (theta, c, r'))."""
-    return net.complete(_query(r, INVERSE_P), INVERSE_P)
+    """Inverse kinematics by completion: fingertip targets (mm), (3,) or (N, 3) -> CompletionResult.
+
+    ``.x`` holds (theta, c, r'), (9,) or (N, 9): one result per target.
+    """
+    return net.complete(_query(r, INVERSE_P, "r"), INVERSE_P)
 
 
 def multiway(net, theta_true):
@@ -142,15 +150,16 @@ def multiway(net, theta_true):
       targets only: at the singular pose the gyration piston is undefined too);
     - pistons ``c -> r``: fingertip error.
     """
+    theta_true = np.atleast_2d(np.asarray(theta_true, dtype=float))
     r_true, c_true = F.tip(theta_true), F.pistons(theta_true)
     ok = F.lever_arm(r_true) >= SINGULAR_LEVER_MM
 
     def stats(e):
         return {"mean_error_mm": float(e.mean()), "max_error_mm": float(e.max())}
 
-    fwd = net.complete(_query(theta_true, FORWARD_P), FORWARD_P).x
+    fwd = net.complete(_query(theta_true, FORWARD_P, "theta_true"), FORWARD_P).x
     inv = psom_inverse(net, r_true).x
-    pst = net.complete(_query(c_true, PISTON_P), PISTON_P).x
+    pst = net.complete(_query(c_true, PISTON_P, "c"), PISTON_P).x
     inv_tip = np.linalg.norm(F.tip(inv[:, F.THETA]) - r_true, axis=1)
     inv_c = np.linalg.norm(inv[:, F.PISTONS] - c_true, axis=1)[ok]
     return {

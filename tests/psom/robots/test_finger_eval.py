@@ -118,3 +118,17 @@ def test_evaluate_psom_with_nodes_per_joint():
     # a (3, 4, 5) grid builds and evaluates; the row reports the counts (it crashed in int(n) after the work)
     row = E.evaluate_psom(n=(3, 4, 5), test="random", points=20, with_multiway=False)
     assert row["n"] == [3, 4, 5] and row["test_points"] == 20 and row["mean_error_mm"] < 5.0
+
+
+def test_one_target_gives_one_inverse():
+    # a (3,) target was broadcast into three identical queries: a (3, 9) result for one point
+    net = F.build_psom(4, "chebyshev")
+    theta = np.array([5.0, 30.0, 40.0])
+    one = E.psom_inverse(net, F.tip(theta))
+    assert one.x.shape == (9,)
+    np.testing.assert_allclose(one.x, E.psom_inverse(net, F.tip(theta)[None]).x[0])
+    assert np.linalg.norm(F.tip(one.x[F.THETA]) - F.tip(theta)) < 1.0
+    with pytest.raises(ValueError, match=r"r must have shape \(3,\) or \(N, 3\)"):
+        E.psom_inverse(net, np.zeros((2, 4)))
+    mw = E.multiway(net, theta)
+    assert mw["inverse_r_to_theta"]["mean_error_mm"] == pytest.approx(mw["inverse_r_to_theta"]["max_error_mm"])
