@@ -451,6 +451,21 @@ class Track:
     converged: np.ndarray | None = None
 
 
+def _path(path):
+    """Tip targets (m) as an (N, 3) float array; one (3,) point is a path of one.
+
+    A (3,) point used to be iterated as three scalar targets, each copied into rx, ry and rz.
+    """
+    p = np.asarray(path, dtype=float)
+    if p.ndim == 1 and p.shape == (3,):
+        p = p[None]
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise ValueError(f"path must have shape (N, 3) (tip positions in m), got {np.shape(path)}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("path must be finite")
+    return p
+
+
 def _weights(goal, schedule, steps=10):
     p = np.zeros(len(COMPONENTS))
     p[R] = 1.0
@@ -468,6 +483,9 @@ def _weights(goal, schedule, steps=10):
 def track_psom(net, path, goal=None, schedule="fixed", home=None, steps=10, restarts=1):
     """Track ``path`` with the PSOM: one best-match search per point, warm-started at the previous ``s*``.
 
+    ``path`` holds the (N, 3) tip targets in m (a (3,) point is a path of one),
+    as for :func:`track_dls` and :func:`evaluate`.
+
     The inputs are the tip position (``p_5..7 = 1``) and, for a goal, its
     component with the goal's weight: fixed, or (``schedule="decay"``)
     decaying linearly to 0 in ``steps`` iterations while the position weights
@@ -480,7 +498,7 @@ def track_psom(net, path, goal=None, schedule="fixed", home=None, steps=10, rest
     search's active set (the coordinate is frozen on the box).  ``home``
     (rad) defaults to the current :data:`HOME`.
     """
-    path = np.asarray(path, dtype=float)
+    path = _path(path)
     p = _weights(goal, schedule, steps)
     x = np.full(len(COMPONENTS), np.nan)
     if goal is not None:
@@ -516,7 +534,7 @@ def track_dls(path, goal=None, home=None, damping=0.01, gain=0.3, max_iter=100, 
     does with the same goal, not what a 625-sample network can.  ``home``
     (rad) defaults to the current :data:`HOME`.
     """
-    path = np.asarray(path, dtype=float)
+    path = _path(path)
     lo, hi = _limits().T
     th = np.clip(_home(home), lo, hi)
     links = np.array(LINKS_M[1:], dtype=float)
@@ -595,7 +613,7 @@ def evaluate(path, track, goal, optimum=None):
     consecutive points and the joints (deg; the first move from the rest
     posture is not counted).
     """
-    path = np.asarray(path, dtype=float)
+    path = _path(path)
     th = track.theta
     err = np.linalg.norm(forward(th) - path, axis=1)
     reach = float(_constant("REACH_M"))

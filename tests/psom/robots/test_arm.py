@@ -255,3 +255,17 @@ def test_bad_joint_ranges_are_named(monkeypatch, ranges):
             arm.elliptical_path(4)), lambda: arm.self_motion(np.array([0.5, 0.0, 0.35]))):
         with pytest.raises(ValueError, match="JOINT_RANGES_DEG must hold finite"):
             call()
+
+
+def test_one_point_is_a_path_of_one_and_bad_paths_are_refused():
+    # a (3,) point was iterated as three scalar targets (0.5, 0.5, 0.5), (0, 0, 0), ...: three wrong poses
+    r = np.array([0.5, 0.0, 0.35])
+    net = arm.build_psom()
+    for tr in (arm.track_psom(net, r), arm.track_dls(r)):
+        assert tr.theta.shape == (1, 4)
+        assert np.linalg.norm(arm.forward(tr.theta[0]) - r) < 1e-3
+    for bad in (np.zeros((4, 2)), np.zeros((0, 3)), np.array([[0.5, np.nan, 0.3]])):
+        with pytest.raises(ValueError, match="path must"):
+            arm.track_dls(bad)
+        with pytest.raises(ValueError, match="path must"):
+            arm.track_psom(net, bad)
