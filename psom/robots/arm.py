@@ -121,12 +121,22 @@ __getattr__, _constant = derived_constants(globals(), _DERIVED, __name__)
 
 
 def _limits():
-    return np.asarray(_constant("LIMITS"), dtype=float).reshape(4, 2)
+    """The current joint ranges in radians, (4, 2), checked: finite, lower < upper."""
+    name = "LIMITS" if "LIMITS" in globals() else "JOINT_RANGES_DEG"
+    lim = np.asarray(_constant("LIMITS"), dtype=float)
+    if lim.size != 8:
+        raise ValueError(f"{name} must hold four (lower, upper) pairs, got shape {lim.shape}")
+    lim = lim.reshape(4, 2)
+    if not (np.all(np.isfinite(lim)) and np.all(lim[:, 0] < lim[:, 1])):
+        shown = lim if name == "LIMITS" else np.degrees(lim)
+        raise ValueError(f"{name} must hold finite (lower, upper) pairs with lower < upper, got {shown.tolist()}")
+    return lim
 
 
 def _ranges_deg():
     """The joint ranges in degrees, (4, 2): :data:`JOINT_RANGES_DEG`, or an assigned ``LIMITS``."""
-    return np.degrees(_limits()) if "LIMITS" in globals() else np.asarray(JOINT_RANGES_DEG, dtype=float).reshape(4, 2)
+    lim = _limits()
+    return np.degrees(lim) if "LIMITS" in globals() else np.asarray(JOINT_RANGES_DEG, dtype=float).reshape(4, 2)
 
 
 def _home(home):
@@ -441,6 +451,21 @@ class Track:
     converged: np.ndarray | None = None
 
 
+def _path(path):
+    """Tip targets (m) as an (N, 3) float array; one (3,) point is a path of one.
+
+    A (3,) point used to be iterated as three scalar targets, each copied into rx, ry and rz.
+    """
+    p = np.asarray(path, dtype=float)
+    if p.ndim == 1 and p.shape == (3,):
+        p = p[None]
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise ValueError(f"path must have shape (N, 3) (tip positions in m), got {np.shape(path)}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("path must be finite")
+    return p
+
+
 def _weights(goal, schedule, steps=10):
     p = np.zeros(len(COMPONENTS))
     p[R] = 1.0
@@ -458,6 +483,9 @@ def _weights(goal, schedule, steps=10):
 def track_psom(net, path, goal=None, schedule="fixed", home=None, steps=10, restarts=1):
     """Track ``path`` with the PSOM: one best-match search per point, warm-started at the previous ``s*``.
 
+    ``path`` holds the (N, 3) tip targets in m (a (3,) point is a path of one),
+    as for :func:`track_dls` and :func:`evaluate`.
+
     The inputs are the tip position (``p_5..7 = 1``) and, for a goal, its
     component with the goal's weight: fixed, or (``schedule="decay"``)
     decaying linearly to 0 in ``steps`` iterations while the position weights
@@ -470,7 +498,7 @@ def track_psom(net, path, goal=None, schedule="fixed", home=None, steps=10, rest
     search's active set (the coordinate is frozen on the box).  ``home``
     (rad) defaults to the current :data:`HOME`.
     """
-    path = np.asarray(path, dtype=float)
+    path = _path(path)
     p = _weights(goal, schedule, steps)
     x = np.full(len(COMPONENTS), np.nan)
     if goal is not None:
@@ -506,7 +534,7 @@ def track_dls(path, goal=None, home=None, damping=0.01, gain=0.3, max_iter=100, 
     does with the same goal, not what a 625-sample network can.  ``home``
     (rad) defaults to the current :data:`HOME`.
     """
-    path = np.asarray(path, dtype=float)
+    path = _path(path)
     lo, hi = _limits().T
     th = np.clip(_home(home), lo, hi)
     links = np.array(LINKS_M[1:], dtype=float)
@@ -585,7 +613,7 @@ def evaluate(path, track, goal, optimum=None):
     consecutive points and the joints (deg; the first move from the rest
     posture is not counted).
     """
-    path = np.asarray(path, dtype=float)
+    path = _path(path)
     th = track.theta
     err = np.linalg.norm(forward(th) - path, axis=1)
     reach = float(_constant("REACH_M"))
@@ -637,9 +665,23 @@ def evaluate(path, track, goal, optimum=None):
     return out
 
 
+def _names(values, choices, name):
+    """``values`` (a name or a sequence of names, at least one) as a tuple, each one of ``choices``."""
+    values = (values,) if isinstance(values, str) else tuple(values)
+    if not values:
+        raise ValueError(f"{name} must name at least one of {choices}")
+    for v in values:
+        if v not in choices:
+            raise ValueError(f"{name} must be drawn from {choices}, got {v!r}")
+    return values
+
+
 def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_deg=75.0,
                nodes="chebyshev", baseline=True):
     """Track the ellipse in each mode and schedule (and with the DLS baseline); the full report.
+
+    ``modes`` and ``schedules`` are names from :data:`MODES` and
+    :data:`SCHEDULES` (one name or a sequence of them).
 
     Returns
     -------
@@ -654,6 +696,7 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
         ``(mode, schedule) -> Track`` of every run, for figures.
     path : (n_points, 3) array
     """
+    modes, schedules = _names(modes, MODES, "modes"), _names(schedules, SCHEDULES, "schedules")
     t0 = time.perf_counter()
     net = build_psom(5, nodes)
     build_s = time.perf_counter() - t0

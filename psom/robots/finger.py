@@ -61,6 +61,7 @@ leave such points out.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -123,7 +124,8 @@ class Cylinder:
     the cylinder length ``l = sqrt(a^2 + b^2 - 2 a b cos(phi))`` and the piston
     position is ``c = l(theta) - l(theta_min)``, the stroke from the piston's
     position at the lower joint limit.  All values in mm and degrees; the
-    arm angle stays inside (0, 180) deg, so ``c`` is monotonic in ``theta``.
+    arm angle stays inside (0, 180) deg, so ``c`` is monotonic in ``theta``
+    (:func:`pistons` refuses joint ranges that would take it outside).
     """
 
     a: float
@@ -171,6 +173,8 @@ def _ranges():
     r = np.asarray(JOINT_RANGES_DEG, dtype=float)
     if r.shape != (3, 2):
         raise ValueError(f"JOINT_RANGES_DEG must have shape (3, 2), got {r.shape}")
+    if not (np.all(np.isfinite(r)) and np.all(r[:, 0] < r[:, 1])):
+        raise ValueError(f"JOINT_RANGES_DEG must hold finite (lower, upper) pairs with lower < upper, got {r.tolist()}")
     return r
 
 
@@ -199,16 +203,32 @@ def _joints(theta_deg):
     return t
 
 
+def _cylinders():
+    """The current :data:`CYLINDERS`, checked against the current joint ranges.
+
+    Outside (0, 180) deg of arm angle the cylinder length turns back (it is
+    longest at 180 deg), so two joint angles would share one piston position
+    and :func:`joints_from_pistons` would return the wrong one: refused.
+    """
+    cyls = _constant("CYLINDERS")
+    for name, cyl, (lo, hi) in zip(JOINT_NAMES, cyls, _ranges()):
+        if not (0.0 < cyl.phi0 + lo and cyl.phi0 + hi < 180.0):
+            raise ValueError(f"the {name} cylinder's arm angle phi0 + theta runs through {cyl.phi0 + lo:g}..{cyl.phi0 + hi:g} "
+                             f"deg over JOINT_RANGES_DEG; it must stay inside (0, 180) deg for the piston to determine "
+                             f"the joint (change CYLINDER_GEOMETRY's phi0 or the range)")
+    return cyls
+
+
 def pistons(theta_deg):
     """Piston positions ``c`` (mm) of joint angles ``theta`` (deg), (..., 3) -> (..., 3)."""
     t = _joints(theta_deg)
-    return np.stack([cyl.piston(t[..., i]) for i, cyl in enumerate(_constant("CYLINDERS"))], axis=-1)
+    return np.stack([cyl.piston(t[..., i]) for i, cyl in enumerate(_cylinders())], axis=-1)
 
 
 def joints_from_pistons(c_mm):
     """Joint angles (deg) of piston positions (mm): the exact inverse of :func:`pistons`."""
     c = _joints(c_mm)
-    return np.stack([cyl.angle(c[..., i]) for i, cyl in enumerate(_constant("CYLINDERS"))], axis=-1)
+    return np.stack([cyl.angle(c[..., i]) for i, cyl in enumerate(_cylinders())], axis=-1)
 
 
 def tip(theta_deg):
@@ -282,6 +302,8 @@ def node_axes(n, nodes="equidistant"):
     counts = (n,) * 3 if np.ndim(n) == 0 else tuple(n)
     if len(counts) != 3:
         raise ValueError(f"n must be an int or three ints, got {n!r}")
+    if not all(isinstance(k, numbers.Integral) and not isinstance(k, bool) for k in counts):
+        raise TypeError(f"n must be an int or three ints, got {n!r}")  # 2.5 would silently become 2
     if nodes == "equidistant":
         make = equidistant_nodes
     elif nodes == "chebyshev":
@@ -322,6 +344,8 @@ def build_psom(n, nodes="equidistant", local=None):
     """The finger's PSOM (or LocalPSOM with a ``local`` x local x local window) from n^3 samples."""
     from .._psom import PSOM, LocalPSOM
 
+    if local is not None and (not isinstance(local, numbers.Integral) or isinstance(local, bool)):
+        raise TypeError(f"local must be an int (the window's nodes per axis) or None, got {local!r}")
     axes, W = training_set(n, nodes)
     margin = search_margin(axes)
     if local is None:

@@ -226,3 +226,46 @@ def test_changed_constants_are_followed_everywhere(monkeypatch):
         assert np.all((tr.theta >= arm.LIMITS[:, 0] - 1e-9) & (tr.theta <= arm.LIMITS[:, 1] + 1e-9))
     monkeypatch.undo()
     assert arm.REACH_M == pytest.approx(0.85) and np.allclose(arm.HOME, np.radians([0.0, 50.0, 50.0, 50.0]))
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(modes=("lazy", "sideways")), "modes must be drawn from"),   # was a KeyError
+    (dict(modes=()), "modes must name at least one"),
+    (dict(schedules=()), "schedules must name at least one"),        # was a report without the goal modes' rows
+    (dict(schedules=("both",)), "schedules must be drawn from"),
+])
+def test_experiment_rejects_bad_modes_and_schedules(kw, message):
+    with pytest.raises(ValueError, match=message):
+        arm.experiment(n_points=8, baseline=False, **kw)
+
+
+def test_experiment_takes_one_mode_by_name():
+    report, _, _ = arm.experiment(modes="flat", schedules="decay", n_points=8, baseline=False)
+    assert [(r["mode"], r["schedule"]) for r in report["modes"]] == [("flat", "decay")]
+
+
+@pytest.mark.parametrize("ranges", [
+    [[50.0, -50.0], [0.0, 100.0], [0.0, 100.0], [0.0, 100.0]],     # reversed
+    [[-50.0, 50.0], [0.0, 0.0], [0.0, 100.0], [0.0, 100.0]],       # empty
+    [[-50.0, 50.0], [0.0, 100.0], [np.nan, 100.0], [0.0, 100.0]],  # not finite
+])
+def test_bad_joint_ranges_are_named(monkeypatch, ranges):
+    monkeypatch.setattr(arm, "JOINT_RANGES_DEG", np.array(ranges))
+    for call in (arm.node_axes, arm.build_psom, lambda: arm.mode_goal("angle", 4, 50.0), lambda: arm.track_dls(
+            arm.elliptical_path(4)), lambda: arm.self_motion(np.array([0.5, 0.0, 0.35]))):
+        with pytest.raises(ValueError, match="JOINT_RANGES_DEG must hold finite"):
+            call()
+
+
+def test_one_point_is_a_path_of_one_and_bad_paths_are_refused():
+    # a (3,) point was iterated as three scalar targets (0.5, 0.5, 0.5), (0, 0, 0), ...: three wrong poses
+    r = np.array([0.5, 0.0, 0.35])
+    net = arm.build_psom()
+    for tr in (arm.track_psom(net, r), arm.track_dls(r)):
+        assert tr.theta.shape == (1, 4)
+        assert np.linalg.norm(arm.forward(tr.theta[0]) - r) < 1e-3
+    for bad in (np.zeros((4, 2)), np.zeros((0, 3)), np.array([[0.5, np.nan, 0.3]])):
+        with pytest.raises(ValueError, match="path must"):
+            arm.track_dls(bad)
+        with pytest.raises(ValueError, match="path must"):
+            arm.track_psom(net, bad)
