@@ -56,6 +56,9 @@ thumb's CMC joint, followed by metacarpal, proximal and distal lengths.
 
 from __future__ import annotations
 
+import difflib
+import re
+
 import numpy as np
 
 from ._arrays import float_array
@@ -87,6 +90,10 @@ SEGMENT_NAMES = ("palm",) + tuple(
 )
 N_JOINTS = 20
 N_SEGMENTS = 16
+
+# a key meant as a joint name: it begins with a digit's name (any case, any separator; "pinky" is the
+# little finger's other name) or names a joint (mcp, pip, dip, cmc) or a motion at its end (flex, abd)
+_JOINT_LIKE = re.compile(r"^(thumb|index|middle|ring|little|pinky).|mcp|pip|dip|cmc|(flex|abd)$")
 
 DIP_PER_PIP = 2.0 / 3.0
 THUMB_IP_PER_MCP = 1.0
@@ -306,17 +313,28 @@ class HandModel:
     def angles_from_dict(self, mapping):
         """Joint-name -> degrees mapping to a (20,) vector (missing joints are 0).
 
-        Keys that start with a finger name and ``_`` (``index_…``) must be
-        joint names: unknown ones raise ``KeyError`` naming them all. Other
-        keys (``name``, ``comment``, …) are ignored. Values must be finite
-        numbers (``ValueError`` naming the joint otherwise).
+        Keys that look like joint names must be joint names: a key that,
+        ignoring case and separators, starts with a finger name (``index_…``,
+        ``Index-PIP-flex``, ``pinky_…``) or holds ``mcp``, ``pip``, ``dip``,
+        ``cmc`` or ends in ``flex`` / ``abd`` raises ``KeyError`` naming all
+        such keys (with the nearest joint name), rather than being dropped as
+        a 0. Other keys (``name``, ``comment``, a bare ``index``, …) are
+        ignored. Values must be finite numbers (``ValueError`` naming the
+        joint otherwise).
         """
         unknown = sorted(
             k for k in mapping
-            if isinstance(k, str) and k.startswith(tuple(f + "_" for f in FINGERS)) and k not in JOINT_NAMES
+            if isinstance(k, str) and k not in JOINT_NAMES
+            and _JOINT_LIKE.search(re.sub(r"[^a-z]", "", k.lower()))
         )
         if unknown:
-            raise KeyError(f"unknown joint name(s): {', '.join(unknown)}")
+            near = []
+            for k in unknown:  # the nearest joint name, where the key names a digit
+                s = re.sub(r"[^a-z]+", "_", k.lower()).strip("_").replace("pinky", "little")
+                if s.startswith(FINGERS):
+                    near += difflib.get_close_matches(s, JOINT_NAMES, n=1)
+            hint = f" (nearest: {', '.join(near)})" if near else ""
+            raise KeyError(f"unknown joint name(s): {', '.join(unknown)}{hint}")
         out = np.zeros(N_JOINTS)
         for j, name in enumerate(JOINT_NAMES):
             if name in mapping:

@@ -173,6 +173,19 @@ def test_angles_from_dict_names_unknown_joints():
         H.angles_from_dict({"ring_pip_flex": "ten"})
 
 
+@pytest.mark.parametrize("key, nearest", [("Index_PIP_flex", "index_pip_flex"), ("indexpip_flex", "index_pip_flex"),
+                                          ("little-mcp-abd", "little_mcp_abd"), ("pinky_pip_flex", "little_pip_flex"),
+                                          ("thumb_ip", "thumb_ip_flex"), ("pip_flex", None)])
+def test_misspelt_joint_names_are_refused_not_read_as_zero(key, nearest):
+    # a joint spelt another way (case, separators, "pinky") would otherwise be dropped and its angle read as 0
+    with pytest.raises(KeyError, match=f"unknown joint name\\(s\\): {key}") as e:
+        H.angles_from_dict({key: 40.0, "name": "x"})
+    assert (nearest is None and "nearest" not in e.value.args[0]) or f"nearest: {nearest}" in e.value.args[0]
+    # keys that do not look like joints are still ignored, a bare finger name (a posture number?) among them
+    a = H.angles_from_dict({"index_pip_flex": 30, "index": 3, "name": "fist", "comment": "c", "frame": 2, "time": 0.5})
+    assert a[idx("index_pip_flex")] == 30 and a.sum() == 30
+
+
 def test_describe_is_json():
     d = json.loads(json.dumps(H.describe()))
     assert [j["name"] for j in d["joints"]] == list(JOINT_NAMES)

@@ -67,6 +67,7 @@ def test_synth_postures_one_frame_each(tmp_path):
     [
         ('[{"name": "x", "index_pip": 10, "thumb_flex": 3}]', ["index_pip", "thumb_flex"]),
         ('[{"index_pip_flex": 300}]', ["index_pip_flex", "limits"]),
+        ('[{"name": "x", "Index_PIP_flex": 40}]', ["Index_PIP_flex", "nearest: index_pip_flex"]),
         ('{"index_pip_flex": 3', ["invalid JSON"]),
         ('[{"index_pip_flex": "ten"}]', ["index_pip_flex"]),
         ("[]", ["non-empty"]),
