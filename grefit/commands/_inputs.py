@@ -78,14 +78,33 @@ def note_detector_size(rig, detector):
 
     The committed detectors learnt fingertips in 640×480 views of the default
     rig (a hand about 35 cm away); other sizes change the hand's scale in
-    pixels, and far smaller views may find no hand at all.
+    pixels, and far smaller views may find no hand at all.  Views smaller
+    than the detector's crops (:func:`detector_min_side`) raise UsageError:
+    the detector could not run on them at all.
     """
     from ..detect.common import TRAINED_SIZE as trained
 
+    side = detector_min_side(detector)
+    if side and min(rig.image_size) < side:
+        raise UsageError(f"the {detector} detector needs views of at least {side}x{side} pixels (its crops), but "
+                         f"the rig's are {rig.image_size[0]}x{rig.image_size[1]}")
     if detector in ("cnn", "llm") and tuple(rig.image_size) != trained:
         print(f"note: the {detector} detector was trained on {trained[0]}x{trained[1]} views; these are "
               f"{rig.image_size[0]}x{rig.image_size[1]}: expect lower accuracy, or no hand found in much smaller ones",
               file=sys.stderr)
+
+
+def detector_min_side(detector):
+    """The smallest image side (pixels) the named detector runs on (its crops must fit); 0 for others."""
+    if detector == "cnn":
+        from ..detect.cnn import CROP, MID_CROP
+
+        return max(CROP, 2 * MID_CROP)  # the sides CNNDetector.detect checks
+    if detector == "llm":
+        from ..detect.hierarchy import L1_CROP
+
+        return 2 * L1_CROP  # LLMDetector.detect's check
+    return 0
 
 
 def load_palm_pose(path=None):

@@ -264,3 +264,21 @@ def test_evaluate_notes_views_of_another_size_than_the_detectors_learnt(tmp_path
     assert "trained on 640x480 views; these are 800x600" in cap.err and "fingertip_mean_mm" in cap.out
     assert main(["evaluate", "--n", "1", "--json", "--quiet"]) == 0
     assert "trained on" not in capsys.readouterr().err
+
+
+def test_views_smaller_than_the_detectors_crops_are_a_one_line_error(tmp_path, capsys):
+    # 64x48 views: the CNN's 96-px and the LLM's 80-px crops do not fit; it was a traceback from the detector
+    K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])
+    rig = write_rig(tmp_path / "tiny.yaml", K1=K, K2=K, image_size=(64, 48))
+    for det, side in (("cnn", 96), ("llm", 80)):
+        rc, cap = run(["evaluate", "--n", "1", "--rig", str(rig), "--quiet", "--detector", det], capsys)
+        assert rc == 2 and one_line_error(cap, "evaluate") and f"at least {side}x{side}" in cap.err, cap.err
+    write_frames(tmp_path / "l.mp4", 2, size=(64, 48))
+    write_frames(tmp_path / "r.mp4", 2, size=(64, 48))
+    out = tmp_path / "out"
+    rc, cap = run(["process", str(tmp_path / "l.mp4"), str(tmp_path / "r.mp4"), "--rig", str(rig), "--out", str(out),
+                   "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, "process") and "64x48" in cap.err, cap.err
+    assert not out.exists()  # refused before anything is written
+    # the true pixels need no crops: the oracle still runs on such views
+    assert main(["evaluate", "--n", "1", "--rig", str(rig), "--quiet", "--detector", "oracle", "--json"]) == 0
