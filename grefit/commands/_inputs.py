@@ -41,14 +41,24 @@ def hand_from_args(args):
     return HandModel(L)
 
 
+#: the largest image side (pixels) a rig file may give: Mesa's largest framebuffer, and beyond any camera's
+#: sensor; a larger one (a typing slip: 64000 for 640) would fail deep in the renderer or in OpenCV's
+#: rectification maps (tens of GB) instead
+MAX_IMAGE_SIDE = 16384
+
+
 def load_rig(path=None):
-    """The rig at ``path`` (default ``data/rig.yaml``); bad files raise UsageError."""
+    """The rig at ``path`` (default ``data/rig.yaml``); bad files, or sides over :data:`MAX_IMAGE_SIDE`, raise UsageError."""
     from ..rig import DEFAULT_RIG_PATH, StereoRig
 
     try:
-        return StereoRig.load(path or DEFAULT_RIG_PATH)
+        rig = StereoRig.load(path or DEFAULT_RIG_PATH)
     except (OSError, ValueError) as e:
         raise UsageError(f"rig: {e}") from None
+    if max(rig.image_size) > MAX_IMAGE_SIDE:
+        raise UsageError(f"rig: {path or DEFAULT_RIG_PATH}: the image size {rig.width}x{rig.height} is larger than "
+                         f"{MAX_IMAGE_SIDE} pixels on a side")
+    return rig
 
 
 def check_stereo_rig(rig, path=None):

@@ -59,7 +59,7 @@ def run(args):
     check_writable([out], args.force)
     try:
         renderer = Renderer(*rig.image_size, hand=hand)
-    except RenderError as e:
+    except (RenderError, ValueError) as e:  # no EGL, or views larger than this OpenGL renders
         raise UsageError(str(e)) from None
     n = len(angles)
     try:  # an odd image size is padded by a pixel (mp4v holds even sizes only); the sink drops a partial file

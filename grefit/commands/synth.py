@@ -85,13 +85,13 @@ def run(args):
                          f"video holds only even widths and heights")
     angles = _postures(args, hand)
     check_writable([out / name for name in OUTPUTS], args.force)
-    make_out_dir(out)
-    style = RenderStyle(background=args.background, noise_sigma=args.noise, blur_sigma=args.blur, seed=args.seed)
-    rng = np.random.default_rng(args.seed + 1)
     try:
         renderer = Renderer(*rig.image_size, hand=hand)
-    except RenderError as e:
+    except (RenderError, ValueError) as e:  # no EGL, or views larger than this OpenGL renders
         raise UsageError(str(e)) from None
+    make_out_dir(out)  # after the renderer: a refused run leaves no folder behind
+    style = RenderStyle(background=args.background, noise_sigma=args.noise, blur_sigma=args.blur, seed=args.seed)
+    rng = np.random.default_rng(args.seed + 1)
     labels = []
     try:  # the sinks drop their partial files on any error, so nothing half-written is left
         with VideoSink(out / "left.mp4", args.fps, rig.image_size) as left, \

@@ -282,3 +282,30 @@ def test_views_smaller_than_the_detectors_crops_are_a_one_line_error(tmp_path, c
     assert not out.exists()  # refused before anything is written
     # the true pixels need no crops: the oracle still runs on such views
     assert main(["evaluate", "--n", "1", "--rig", str(rig), "--quiet", "--detector", "oracle", "--json"]) == 0
+
+
+@pytest.mark.parametrize("command", ["synth", "render", "evaluate", "process"])
+def test_a_rig_of_absurd_size_is_a_one_line_error(tmp_path, capsys, monkeypatch, command):
+    # image_width 100000 (a slip for 1000): a ValueError traceback from the renderer, or OpenCV's
+    # "Failed to allocate 40000000000 bytes" while rectifying; now refused where the rig is read
+    rig = tmp_path / "huge.yaml"  # written as text: StereoRig.save would build the (huge) rectification maps
+    text = write_rig(tmp_path / "ok.yaml").read_text()
+    rig.write_text(text.replace("image_width: 640", "image_width: 100000").replace("image_height: 480",
+                                                                                   "image_height: 100000"))
+    csv_path = tmp_path / "a.csv"
+    csv_path.write_text("frame," + ",".join(JOINT_NAMES) + "\n0" + ",0" * 20 + "\n")
+    write_frames(tmp_path / "l.mp4", 1)
+    argv = {"synth": ["synth", str(tmp_path / "o"), "--quiet"], "render": ["render", str(csv_path), "--out",
+                                                                          str(tmp_path / "v.mp4")],
+            "evaluate": ["evaluate", "--n", "1", "--quiet"],
+            "process": ["process", str(tmp_path / "l.mp4"), str(tmp_path / "l.mp4"), "--out", str(tmp_path / "p")]}
+    argv = argv[command] + ["--rig", str(rig)]
+    rc, cap = run(argv, capsys)
+    assert rc == 2 and one_line_error(cap, command) and "100000x100000" in cap.err, cap.err
+    if command in ("synth", "render"):  # past that check, the renderer's own limit is one line too
+        import grefit.commands._inputs as inputs_mod
+
+        monkeypatch.setattr(inputs_mod, "MAX_IMAGE_SIDE", 10 ** 6)
+        rc, cap = run(argv, capsys)
+        assert rc == 2 and one_line_error(cap, command) and "larger than this OpenGL can render" in cap.err, cap.err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "v.mp4").exists() and not (tmp_path / "p").exists()
