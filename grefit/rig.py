@@ -453,7 +453,7 @@ class PalmPose:
         if not path.is_file():
             raise FileNotFoundError(f"palm pose file not found: {path}")
         try:
-            d = json.loads(path.read_text())
+            d = json.loads(path.read_text(encoding="utf-8-sig"))  # -sig: an editor's byte-order mark
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: invalid JSON ({e})") from None
         if not isinstance(d, dict):

@@ -161,7 +161,7 @@ def load_postures_json(path, hand=None):
     """(N, 20) degrees from a JSON list of ``{joint name: degrees}`` objects."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8-sig"))  # -sig: an editor's byte-order mark
     except FileNotFoundError:
         raise UsageError(f"postures file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:
@@ -181,7 +181,7 @@ def load_angles_csv(path, hand=None):
     path = Path(path)
     hand = hand or HandModel()
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: a spreadsheet's byte-order mark
             reader = csv.DictReader(fh)
             header = [h.strip() for h in (reader.fieldnames or [])]
             rows = list(reader)
@@ -200,8 +200,12 @@ def load_angles_csv(path, hand=None):
         raise UsageError(f"{path}: no rows")
     frames, angles = [], np.zeros((len(rows), N_JOINTS))
     for i, row in enumerate(rows):
-        row = {(k or "").strip(): v for k, v in row.items()}
         where = f"{path}: row {i + 2}"
+        # csv.DictReader keeps a ragged row: surplus values under None, absent ones as None
+        if None in row or None in row.values():
+            n = len(row) - (None in row) + len(row.get(None) or ()) - sum(v is None for v in row.values())
+            raise UsageError(f"{where}: {n} values for the {len(header)} columns of the header")
+        row = {k.strip(): v for k, v in row.items()}
         try:
             frame = float(row["frame"])
             angles[i] = [float(row[n]) for n in JOINT_NAMES]

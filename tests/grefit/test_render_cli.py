@@ -59,3 +59,26 @@ def test_render_ignores_extra_columns(tmp_path, capsys):
     write_csv(tmp_path / "a.csv", [[0, *np.zeros(20), 0.0]], header=("frame",) + JOINT_NAMES + ("time_s",))
     assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o.mp4")]) == 0
     assert "ignoring column(s) time_s" in capsys.readouterr().err and (tmp_path / "o.mp4").exists()
+
+
+def test_render_reads_a_spreadsheets_byte_order_mark(tmp_path, capsys):
+    # Excel's "CSV UTF-8" starts with a BOM: the first column read as "\ufeffframe", "missing column(s): frame"
+    write_csv(tmp_path / "a.csv", [[0, *GESTURES["fist"]], [1, *GESTURES["open"]]])
+    (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "a.csv").read_bytes())
+    assert main(["render", str(tmp_path / "bom.csv"), "--out", str(tmp_path / "o.mp4")]) == 0
+    assert "ignoring" not in capsys.readouterr().err
+    from grefit.commands._inputs import load_angles_csv
+
+    frames, angles = load_angles_csv(tmp_path / "bom.csv")
+    np.testing.assert_array_equal(frames, [0, 1])
+    np.testing.assert_allclose(angles, [GESTURES["fist"], GESTURES["open"]])
+
+
+@pytest.mark.parametrize("row, n", [([0, *np.zeros(20), 5.0], 22), ([0, *np.zeros(4)], 5)])
+def test_render_refuses_a_ragged_row(tmp_path, capsys, row, n):
+    # a surplus value was dropped silently; a short row was called "non-numeric"
+    write_csv(tmp_path / "a.csv", [[0, *np.zeros(20)], row])
+    assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"row 3: {n} values for the 21 columns of the header" in err, err
+    assert not (tmp_path / "o.mp4").exists()

@@ -142,3 +142,17 @@ def test_synth_quiet_has_no_progress_bar(tmp_path, capsys):
     assert "synth" in capsys.readouterr().err  # the bar
     assert main(["synth", str(tmp_path / "b"), "--frames", "2", "--quiet"]) == 0
     assert "synth:" not in capsys.readouterr().err
+
+
+def test_posture_and_palm_files_may_start_with_a_byte_order_mark(tmp_path):
+    # Notepad's UTF-8 starts with a BOM: json refused it ("Unexpected UTF-8 BOM"), exit 2
+    from grefit.rig import DEFAULT_PALM_POSE_PATH, PalmPose
+
+    p, palm = tmp_path / "p.json", tmp_path / "palm.json"
+    p.write_bytes(b"\xef\xbb\xbf" + json.dumps([{"name": "x", "index_pip_flex": 45}]).encode())
+    palm.write_bytes(b"\xef\xbb\xbf" + DEFAULT_PALM_POSE_PATH.read_bytes())
+    np.testing.assert_array_equal(PalmPose.load(palm).t, PalmPose.load(DEFAULT_PALM_POSE_PATH).t)
+    out = tmp_path / "o"
+    assert main(["synth", str(out), "--postures", str(p), "--palm", str(palm), "--quiet"]) == 0
+    a = json.loads((out / "labels.json").read_text())["frames"][0]["angles_deg"]
+    assert a[JOINT_NAMES.index("index_pip_flex")] == 45
