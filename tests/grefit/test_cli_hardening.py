@@ -197,6 +197,15 @@ def test_detect_eval_empty_weights_file_is_a_one_line_error(tmp_path, capsys):
     assert rc == 2 and one_line_error(cap, "detect-eval") and "empty.pt" in cap.err, cap.err
 
 
+def test_detect_eval_weights_that_are_not_a_torch_file_are_a_one_line_error(tmp_path, capsys):
+    # arbitrary bytes (a pickle opcode torch's safe loader refuses): an UnpicklingError traceback
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(bytes(range(256)) * 4)
+    rc, cap = run(["detect-eval", "--n", "1", "--cnn", str(junk), "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, "detect-eval") and "junk.pt" in cap.err, cap.err
+    assert "not a PyTorch weights file" in cap.err
+
+
 def test_detector_timing_leaves_the_warm_up_out():
     """With --n 1 the batch-1 time was one call, the third: torch was still specialising its graphs then."""
     from grefit.detect.common import Detections
