@@ -350,16 +350,24 @@ class StereoRig:
     @staticmethod
     def _read_size(fs, path):
         w, h = fs.getNode("image_width"), fs.getNode("image_height")
-        if w.isInt() and h.isInt():
-            return int(w.real()), int(h.real())
         node = fs.getNode("image_size")
-        if not node.empty():
-            if node.isSeq() and node.size() == 2:
-                return int(node.at(0).real()), int(node.at(1).real())
-            m = node.mat()
-            if m is not None and m.size == 2:
-                return int(m.ravel()[0]), int(m.ravel()[1])
-        raise ValueError(f"{path}: missing image size (image_width and image_height)")
+        if w.empty() != h.empty():
+            raise ValueError(f"{path}: missing image size ({'image_width' if w.empty() else 'image_height'})")
+        if not w.empty():
+            vals, what = [n.real() if n.isInt() or n.isReal() else None for n in (w, h)], "image_width, image_height"
+        elif not node.empty():
+            what = "image_size"
+            if node.isSeq():
+                vals = [n.real() if n.isInt() or n.isReal() else None for n in map(node.at, range(node.size()))]
+            else:
+                m = node.mat()
+                vals = [] if m is None else m.ravel().tolist()
+        else:
+            raise ValueError(f"{path}: missing image size (image_width and image_height)")
+        # a string's real() is DBL_MAX and int() cuts 640.5 to 640: neither may pass as a size
+        if len(vals) != 2 or any(v is None or not np.isfinite(v) or v != int(v) for v in vals):
+            raise ValueError(f"{path}: {what} must be two whole numbers of pixels (width, height)")
+        return int(vals[0]), int(vals[1])
 
     def __repr__(self):
         f = self.K1[0, 0]

@@ -135,3 +135,24 @@ def test_missing_fields_are_named(tmp_path):
 def test_project_names_the_points_of_a_wrong_shape():
     with pytest.raises(ValueError, match="points_left_cam"):
         default_rig().project(np.zeros((5, 2)))
+
+
+@pytest.mark.parametrize("size, message", [
+    ("image_size: [ 800, 600 ]\n", None), ("image_size: [ a, b ]\n", "image_size must be two whole numbers"),
+    ("image_size: [ 640.5, 480 ]\n", "image_size must be two whole numbers"),
+    ("image_size: [ 640, 480, 3 ]\n", "image_size must be two whole numbers"),
+    ('image_width: "640"\nimage_height: 480\n', "image_width, image_height must be two whole numbers"),
+    ("image_width: 640.5\nimage_height: 480\n", "image_width, image_height must be two whole numbers"),
+    ("image_width: 640\n", r"missing image size \(image_height\)")])
+def test_the_image_size_must_be_whole_numbers(tmp_path, size, message):
+    # a string's FileNode.real() is DBL_MAX: "[ a, b ]" loaded as a 1.8e308-pixel rig; 640.5 was cut to 640;
+    # a non-integer image_width was reported "missing"
+    text = tmp_path / "good.yaml"
+    default_rig().save(text)
+    path = tmp_path / "rig.yaml"
+    path.write_text(text.read_text().replace("image_width: 640\nimage_height: 480\n", size))
+    if message is None:
+        assert StereoRig.load(path).image_size == (800, 600)
+    else:
+        with pytest.raises(ValueError, match=message):
+            StereoRig.load(path)
