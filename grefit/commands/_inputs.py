@@ -41,14 +41,24 @@ def hand_from_args(args):
     return HandModel(L)
 
 
+#: the largest image side (pixels) a rig file may give: Mesa's largest framebuffer, and beyond any camera's
+#: sensor; a larger one (a typing slip: 64000 for 640) would fail deep in the renderer or in OpenCV's
+#: rectification maps (tens of GB) instead
+MAX_IMAGE_SIDE = 16384
+
+
 def load_rig(path=None):
-    """The rig at ``path`` (default ``data/rig.yaml``); bad files raise UsageError."""
+    """The rig at ``path`` (default ``data/rig.yaml``); bad files, or sides over :data:`MAX_IMAGE_SIDE`, raise UsageError."""
     from ..rig import DEFAULT_RIG_PATH, StereoRig
 
     try:
-        return StereoRig.load(path or DEFAULT_RIG_PATH)
+        rig = StereoRig.load(path or DEFAULT_RIG_PATH)
     except (OSError, ValueError) as e:
         raise UsageError(f"rig: {e}") from None
+    if max(rig.image_size) > MAX_IMAGE_SIDE:
+        raise UsageError(f"rig: {path or DEFAULT_RIG_PATH}: the image size {rig.width}x{rig.height} is larger than "
+                         f"{MAX_IMAGE_SIDE} pixels on a side")
+    return rig
 
 
 def check_stereo_rig(rig, path=None):
@@ -78,14 +88,33 @@ def note_detector_size(rig, detector):
 
     The committed detectors learnt fingertips in 640×480 views of the default
     rig (a hand about 35 cm away); other sizes change the hand's scale in
-    pixels, and far smaller views may find no hand at all.
+    pixels, and far smaller views may find no hand at all.  Views smaller
+    than the detector's crops (:func:`detector_min_side`) raise UsageError:
+    the detector could not run on them at all.
     """
     from ..detect.common import TRAINED_SIZE as trained
 
+    side = detector_min_side(detector)
+    if side and min(rig.image_size) < side:
+        raise UsageError(f"the {detector} detector needs views of at least {side}x{side} pixels (its crops), but "
+                         f"the rig's are {rig.image_size[0]}x{rig.image_size[1]}")
     if detector in ("cnn", "llm") and tuple(rig.image_size) != trained:
         print(f"note: the {detector} detector was trained on {trained[0]}x{trained[1]} views; these are "
               f"{rig.image_size[0]}x{rig.image_size[1]}: expect lower accuracy, or no hand found in much smaller ones",
               file=sys.stderr)
+
+
+def detector_min_side(detector):
+    """The smallest image side (pixels) the named detector runs on (its crops must fit); 0 for others."""
+    if detector == "cnn":
+        from ..detect.cnn import CROP, MID_CROP
+
+        return max(CROP, 2 * MID_CROP)  # the sides CNNDetector.detect checks
+    if detector == "llm":
+        from ..detect.hierarchy import L1_CROP
+
+        return 2 * L1_CROP  # LLMDetector.detect's check
+    return 0
 
 
 def load_palm_pose(path=None):
@@ -132,7 +161,7 @@ def load_postures_json(path, hand=None):
     """(N, 20) degrees from a JSON list of ``{joint name: degrees}`` objects."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8-sig"))  # -sig: an editor's byte-order mark
     except FileNotFoundError:
         raise UsageError(f"postures file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:
@@ -152,7 +181,7 @@ def load_angles_csv(path, hand=None):
     path = Path(path)
     hand = hand or HandModel()
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: a spreadsheet's byte-order mark
             reader = csv.DictReader(fh)
             header = [h.strip() for h in (reader.fieldnames or [])]
             rows = list(reader)
@@ -171,8 +200,12 @@ def load_angles_csv(path, hand=None):
         raise UsageError(f"{path}: no rows")
     frames, angles = [], np.zeros((len(rows), N_JOINTS))
     for i, row in enumerate(rows):
-        row = {(k or "").strip(): v for k, v in row.items()}
         where = f"{path}: row {i + 2}"
+        # csv.DictReader keeps a ragged row: surplus values under None, absent ones as None
+        if None in row or None in row.values():
+            n = len(row) - (None in row) + len(row.get(None) or ()) - sum(v is None for v in row.values())
+            raise UsageError(f"{where}: {n} values for the {len(header)} columns of the header")
+        row = {k.strip(): v for k, v in row.items()}
         try:
             frame = float(row["frame"])
             angles[i] = [float(row[n]) for n in JOINT_NAMES]

@@ -197,6 +197,15 @@ def test_detect_eval_empty_weights_file_is_a_one_line_error(tmp_path, capsys):
     assert rc == 2 and one_line_error(cap, "detect-eval") and "empty.pt" in cap.err, cap.err
 
 
+def test_detect_eval_weights_that_are_not_a_torch_file_are_a_one_line_error(tmp_path, capsys):
+    # arbitrary bytes (a pickle opcode torch's safe loader refuses): an UnpicklingError traceback
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(bytes(range(256)) * 4)
+    rc, cap = run(["detect-eval", "--n", "1", "--cnn", str(junk), "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, "detect-eval") and "junk.pt" in cap.err, cap.err
+    assert "not a PyTorch weights file" in cap.err
+
+
 def test_detector_timing_leaves_the_warm_up_out():
     """With --n 1 the batch-1 time was one call, the third: torch was still specialising its graphs then."""
     from grefit.detect.common import Detections
@@ -264,3 +273,48 @@ def test_evaluate_notes_views_of_another_size_than_the_detectors_learnt(tmp_path
     assert "trained on 640x480 views; these are 800x600" in cap.err and "fingertip_mean_mm" in cap.out
     assert main(["evaluate", "--n", "1", "--json", "--quiet"]) == 0
     assert "trained on" not in capsys.readouterr().err
+
+
+def test_views_smaller_than_the_detectors_crops_are_a_one_line_error(tmp_path, capsys):
+    # 64x48 views: the CNN's 96-px and the LLM's 80-px crops do not fit; it was a traceback from the detector
+    K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])
+    rig = write_rig(tmp_path / "tiny.yaml", K1=K, K2=K, image_size=(64, 48))
+    for det, side in (("cnn", 96), ("llm", 80)):
+        rc, cap = run(["evaluate", "--n", "1", "--rig", str(rig), "--quiet", "--detector", det], capsys)
+        assert rc == 2 and one_line_error(cap, "evaluate") and f"at least {side}x{side}" in cap.err, cap.err
+    write_frames(tmp_path / "l.mp4", 2, size=(64, 48))
+    write_frames(tmp_path / "r.mp4", 2, size=(64, 48))
+    out = tmp_path / "out"
+    rc, cap = run(["process", str(tmp_path / "l.mp4"), str(tmp_path / "r.mp4"), "--rig", str(rig), "--out", str(out),
+                   "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, "process") and "64x48" in cap.err, cap.err
+    assert not out.exists()  # refused before anything is written
+    # the true pixels need no crops: the oracle still runs on such views
+    assert main(["evaluate", "--n", "1", "--rig", str(rig), "--quiet", "--detector", "oracle", "--json"]) == 0
+
+
+@pytest.mark.parametrize("command", ["synth", "render", "evaluate", "process"])
+def test_a_rig_of_absurd_size_is_a_one_line_error(tmp_path, capsys, monkeypatch, command):
+    # image_width 100000 (a slip for 1000): a ValueError traceback from the renderer, or OpenCV's
+    # "Failed to allocate 40000000000 bytes" while rectifying; now refused where the rig is read
+    rig = tmp_path / "huge.yaml"  # written as text: StereoRig.save would build the (huge) rectification maps
+    text = write_rig(tmp_path / "ok.yaml").read_text()
+    rig.write_text(text.replace("image_width: 640", "image_width: 100000").replace("image_height: 480",
+                                                                                   "image_height: 100000"))
+    csv_path = tmp_path / "a.csv"
+    csv_path.write_text("frame," + ",".join(JOINT_NAMES) + "\n0" + ",0" * 20 + "\n")
+    write_frames(tmp_path / "l.mp4", 1)
+    argv = {"synth": ["synth", str(tmp_path / "o"), "--quiet"], "render": ["render", str(csv_path), "--out",
+                                                                          str(tmp_path / "v.mp4")],
+            "evaluate": ["evaluate", "--n", "1", "--quiet"],
+            "process": ["process", str(tmp_path / "l.mp4"), str(tmp_path / "l.mp4"), "--out", str(tmp_path / "p")]}
+    argv = argv[command] + ["--rig", str(rig)]
+    rc, cap = run(argv, capsys)
+    assert rc == 2 and one_line_error(cap, command) and "100000x100000" in cap.err, cap.err
+    if command in ("synth", "render"):  # past that check, the renderer's own limit is one line too
+        import grefit.commands._inputs as inputs_mod
+
+        monkeypatch.setattr(inputs_mod, "MAX_IMAGE_SIDE", 10 ** 6)
+        rc, cap = run(argv, capsys)
+        assert rc == 2 and one_line_error(cap, command) and "larger than this OpenGL can render" in cap.err, cap.err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "v.mp4").exists() and not (tmp_path / "p").exists()
