@@ -28,6 +28,7 @@ import hashlib
 import json
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -108,6 +109,10 @@ def prepare(args):
         raise UsageError("--side-by-side takes one video file, not two")
     if not args.side_by_side and not args.right and not args.mono:
         raise UsageError("need LEFT.mp4 RIGHT.mp4 (or one file with --side-by-side, or --mono for the left view alone)")
+    if args.mono and (args.right or args.side_by_side):
+        # said, not silent: the user may have expected the right view to count
+        print(f"note: --mono uses the left view alone; {'the right half of ' + args.left if args.side_by_side else args.right}"
+              " is not read", file=sys.stderr)
     rig = load_rig(args.rig)
     if not args.mono:
         check_stereo_rig(rig, args.rig)

@@ -276,6 +276,10 @@ def test_side_by_side_and_mono(clip, tmp_path, use_labels, capsys):
     rc, _ = run(["process", str(clip / "left.mp4"), "--mono", "--rig", str(clip / "rig.yaml"), "--out", str(out2),
                  "--quiet"], capsys)
     assert rc == 0 and json.loads((out2 / "summary.json").read_text())["mode"] == "mono"
+    # a right view given with --mono is not read, and the user is told so
+    rc, cap = run(["process", str(clip / "left.mp4"), str(clip / "right.mp4"), "--mono", "--rig", str(clip / "rig.yaml"),
+                   "--out", str(tmp_path / "mono_out2"), "--quiet"], capsys)
+    assert rc == 0 and "--mono uses the left view alone" in cap.err and "right.mp4 is not read" in cap.err
 
 
 def test_labels_instead_of_a_detector_and_demo(clip, tmp_path, capsys):
