@@ -110,7 +110,7 @@ JOINT_RANGES_DEG = np.array([[-50.0, 50.0], [0.0, 100.0], [0.0, 100.0], [0.0, 10
 #: tracking run starts from, the middle of the current ranges (rad).
 
 _DERIVED = {
-    "REACH_M": lambda: float(sum(LINKS_M[1:])),
+    "REACH_M": lambda: float(_links()[1:].sum()),
     "LIMITS": lambda: np.radians(np.asarray(JOINT_RANGES_DEG, dtype=float).reshape(4, 2)),
     "HOME": lambda: _limits().mean(axis=1),
 }
@@ -131,6 +131,18 @@ def _limits():
         shown = lim if name == "LIMITS" else np.degrees(lim)
         raise ValueError(f"{name} must hold finite (lower, upper) pairs with lower < upper, got {shown.tolist()}")
     return lim
+
+
+def _links():
+    """The current :data:`LINKS_M`, (4,) m, checked: column height >= 0, links 2-4 > 0, all finite."""
+    try:
+        links = np.asarray(LINKS_M, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"LINKS_M must be four lengths in metres, got {LINKS_M!r}") from None
+    if links.shape != (4,) or not np.all(np.isfinite(links)) or links[0] < 0 or np.any(links[1:] <= 0):
+        raise ValueError(f"LINKS_M must be four finite lengths in metres (l1 >= 0, l2, l3, l4 > 0), "
+                         f"got {np.asarray(LINKS_M).tolist()}")
+    return links
 
 
 def _ranges_deg():
@@ -168,20 +180,21 @@ def forward(theta):
     """Forward kinematics: the tip position ``r`` (m) of joint angles ``theta`` (rad), (..., 4) -> (..., 3)."""
     t = _theta(theta)
     phi = elevations(t)
-    links = np.array(LINKS_M[1:])
-    rho = np.cos(phi) @ links
-    zeta = np.sin(phi) @ links
-    return np.stack([rho * np.cos(t[..., 0]), rho * np.sin(t[..., 0]), LINKS_M[0] + zeta], axis=-1)
+    L = _links()
+    rho = np.cos(phi) @ L[1:]
+    zeta = np.sin(phi) @ L[1:]
+    return np.stack([rho * np.cos(t[..., 0]), rho * np.sin(t[..., 0]), L[0] + zeta], axis=-1)
 
 
 def joint_points(theta):
     """The chain's points (m): foot, shoulder, joint 3, joint 4, tip; (..., 4) -> (..., 5, 3)."""
     t = _theta(theta)
     phi = elevations(t)
-    links = np.array(LINKS_M[1:])
+    L = _links()
+    links = L[1:]
     zero = np.zeros(t.shape[:-1] + (1,))
     rho = np.concatenate([zero, zero, np.cumsum(links * np.cos(phi), axis=-1)], axis=-1)
-    zeta = np.concatenate([zero, zero + LINKS_M[0], LINKS_M[0] + np.cumsum(links * np.sin(phi), axis=-1)], axis=-1)
+    zeta = np.concatenate([zero, zero + L[0], L[0] + np.cumsum(links * np.sin(phi), axis=-1)], axis=-1)
     a = t[..., :1]
     return np.stack([rho * np.cos(a), rho * np.sin(a), zeta], axis=-1)
 
@@ -194,7 +207,7 @@ def jacobian(theta):
     """The Jacobian ``dr/dtheta`` (m/rad) of :func:`forward`, (..., 4) -> (..., 3, 4)."""
     t = _theta(theta)
     phi = elevations(t)
-    links = np.array(LINKS_M[1:])
+    links = _links()[1:]
     rho = np.cos(phi) @ links
     drho = -(np.sin(phi) * links) @ _DPHI                 # (..., 4)
     dzeta = (np.cos(phi) * links) @ _DPHI
@@ -256,12 +269,12 @@ def self_motion(r, n=3601):
     single = r.ndim == 1
     r = np.atleast_2d(r)
     lo, hi = _limits().T
-    _, l2, l3, l4 = LINKS_M
+    l1, l2, l3, l4 = _links()
     p4 = np.linspace(lo[1] - hi[2] - hi[3], hi[1] - lo[2] - lo[3], n)[None, :]
     th1 = np.arctan2(r[:, 1], r[:, 0])[:, None]
     rho = np.hypot(r[:, 0], r[:, 1])[:, None]
     wr = rho - l4 * np.cos(p4)
-    wz = r[:, 2:3] - LINKS_M[0] - l4 * np.sin(p4)
+    wz = r[:, 2:3] - l1 - l4 * np.sin(p4)
     cos3 = (wr ** 2 + wz ** 2 - l2 ** 2 - l3 ** 2) / (2.0 * l2 * l3)
     reachable = np.abs(cos3) <= 1.0
     out = []
@@ -537,7 +550,7 @@ def track_dls(path, goal=None, home=None, damping=0.01, gain=0.3, max_iter=100, 
     path = _path(path)
     lo, hi = _limits().T
     th = np.clip(_home(home), lo, hi)
-    links = np.array(LINKS_M[1:], dtype=float)
+    links = _links()
     theta = np.empty((len(path), 4))
     iters = np.empty(len(path), int)
     conv = np.zeros(len(path), bool)
@@ -574,9 +587,10 @@ def track_dls(path, goal=None, home=None, damping=0.01, gain=0.3, max_iter=100, 
 def _tip_and_jacobian(th, links=None):
     """:func:`forward` and :func:`jacobian` of one joint vector (4,), in one pass (the baseline's inner loop).
 
-    ``links``: l2, l3, l4 (default: the current :data:`LINKS_M`).
+    ``links``: l1 ... l4, (4,) (default: the current :data:`LINKS_M`).
     """
-    links = np.array(LINKS_M[1:], dtype=float) if links is None else links
+    l1, *links = _links() if links is None else links
+    links = np.array(links)
     phi = _DPHI @ th
     cphi, sphi = np.cos(phi), np.sin(phi)
     rho, zeta = links @ cphi, links @ sphi
@@ -584,7 +598,7 @@ def _tip_and_jacobian(th, links=None):
     c, s = np.cos(th[0]), np.sin(th[0])
     J = np.array([c * drho, s * drho, dzeta])
     J[0, 0], J[1, 0] = -rho * s, rho * c
-    return np.array([rho * c, rho * s, LINKS_M[0] + zeta]), J
+    return np.array([rho * c, rho * s, l1 + zeta]), J
 
 
 def _component(th, k):
@@ -726,7 +740,7 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
     report = {
         "modes": rows,
         "baseline": base_rows,
-        "arm": {"links": list(LINKS_M), "reach": float(_constant("REACH_M")),
+        "arm": {"links": _links().tolist(), "reach": float(_constant("REACH_M")),
                 "joint_ranges_deg": _ranges_deg().tolist(),
                 "home_deg": np.degrees(_home(None)).tolist()},
         "network": {"shape": list(net.shape), "nodes": nodes, "dimension": net.d, "build_seconds": build_s,

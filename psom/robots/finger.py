@@ -178,6 +178,18 @@ def _ranges():
     return r
 
 
+def _links():
+    """The current :data:`LINKS_MM`, (3,) float mm, checked: three finite positive lengths."""
+    v = _constant("LINKS_MM")
+    try:
+        links = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"LINKS_MM must be three lengths in mm, got {v!r}") from None
+    if links.shape != (3,) or not np.all(np.isfinite(links)) or np.any(links <= 0):
+        raise ValueError(f"LINKS_MM must be three finite positive lengths in mm, got {np.asarray(v).tolist()}")
+    return links
+
+
 _DERIVED = {
     "LINKS_MM": lambda: tuple(float(SCALE * HAND_LENGTH_MM * f) for f in INDEX_FRACTIONS),
     "CYLINDERS": lambda: tuple(Cylinder(a=float(a), b=float(b), phi0=float(p), theta_min=float(lo))
@@ -235,7 +247,7 @@ def tip(theta_deg):
     """Forward kinematics: fingertip position ``r`` (mm) of ``theta`` (deg), (..., 3) -> (..., 3)."""
     t = np.radians(_joints(theta_deg))
     g, f, d = t[..., 0], t[..., 1], t[..., 2]
-    l1, l2, l3 = _constant("LINKS_MM")
+    l1, l2, l3 = _links()
     a2 = f + d
     a3 = f + (1.0 + KAPPA) * d
     u = l1 * np.cos(f) + l2 * np.cos(a2) + l3 * np.cos(a3)   # along the finger's plane
@@ -268,7 +280,7 @@ def _workspace_length(key):
 
 def _workspace_key():
     """Everything :func:`tip` and the ranges depend on: the cache key of :func:`workspace_length`."""
-    return (tuple(float(v) for v in _constant("LINKS_MM")), float(KAPPA), tuple(_ranges().ravel().tolist()))
+    return (tuple(_links().tolist()), float(KAPPA), tuple(_ranges().ravel().tolist()))
 
 
 def workspace_length():

@@ -269,3 +269,14 @@ def test_one_point_is_a_path_of_one_and_bad_paths_are_refused():
             arm.track_dls(bad)
         with pytest.raises(ValueError, match="path must"):
             arm.track_psom(net, bad)
+
+
+@pytest.mark.parametrize("links", [(0.3, -0.35, 0.3, 0.2), (0.3, 0.35, 0.3), (0.3, 0.35, np.inf, 0.2), ("a", 1, 2, 3)])
+def test_bad_link_lengths_are_named(monkeypatch, links):
+    # negative lengths gave a mirrored arm without a word, a wrong count an unpacking error
+    monkeypatch.setattr(arm, "LINKS_M", links)
+    for call in (lambda: arm.forward(np.zeros(4)), lambda: arm.jacobian(np.zeros(4)), lambda: arm.joint_points(np.zeros(4)),
+                 lambda: arm.track_dls(arm.elliptical_path(4)), lambda: arm.self_motion(np.array([0.5, 0.0, 0.35])),
+                 lambda: arm.REACH_M):
+        with pytest.raises(ValueError, match="LINKS_M must be four"):
+            call()

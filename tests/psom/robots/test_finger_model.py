@@ -237,3 +237,12 @@ def test_bad_joint_ranges_are_named(monkeypatch, ranges):
                  lambda: F.pistons(np.zeros(3))):
         with pytest.raises(ValueError, match="JOINT_RANGES_DEG must hold finite"):
             call()
+
+
+@pytest.mark.parametrize("links", [(50.0, -30.0, 20.0), (50.0, 30.0), (50.0, np.nan, 20.0), ("a", "b", "c")])
+def test_bad_link_lengths_are_named(monkeypatch, links):
+    # negative lengths gave a mirrored finger without a word, a wrong count an unpacking error
+    monkeypatch.setattr(F, "LINKS_MM", links, raising=False)
+    for call in (lambda: F.tip(np.zeros(3)), F.workspace_length, lambda: F.training_set(3)):
+        with pytest.raises(ValueError, match="LINKS_MM must be three"):
+            call()
