@@ -572,15 +572,14 @@ class LocalPSOM(PSOM):
         conv = np.zeros(B, bool)
         n_iter = np.zeros(B, int)
         todo = np.arange(B)
+        used = win.copy()  # the window each query's last search ran in
         for _ in range(self.max_shifts + 1):
-            def evaluate(sv, idx, _todo=todo):
-                (H, dH), Wl = self._local(sv.T, win[_todo[idx]], cols=cols)
-                return np.matmul(H[:, None, :], Wl)[:, 0].T, np.matmul(dH, Wl).transpose(1, 2, 0)
-
-            st, c, cv, nit = levenberg_marquardt(evaluate, x[:, todo], None if P is None else P[:, todo], table,
-                                                 s[:, todo], lo, hi, max_iter, tol, atol[todo], ftol)
+            st, c, cv, nit = levenberg_marquardt(self._window_evaluator(win[todo], cols), x[:, todo],
+                                                 None if P is None else P[:, todo], table, s[:, todo], lo, hi,
+                                                 max_iter, tol, atol[todo], ftol)
             s[:, todo], cost[todo], conv[todo] = st, c, cv
             n_iter[todo] += nit
+            used[todo] = win[todo]
             new = self._window_start(st.T)
             moved = np.any(new != win[todo], axis=1)
             # a window that moves back to the one it came from would ping-pong
@@ -591,15 +590,57 @@ class LocalPSOM(PSOM):
             todo = todo[moved & ~back]
             if todo.size == 0:
                 break
-        # A search that ended with its window still moving (max_shifts spent,
-        # or ping-pong between two cells) scored s* on the window it ran in,
-        # while the local manifold at s* is the new window's: score it there,
-        # so that cost describes the returned x and the restarts see it.
+        # A search that ended with its window still moving (ping-pong between
+        # two cells, or max_shifts spent) found s* outside the region its
+        # window serves, so manifold(s*) -- the next window's -- is not what
+        # it fitted.  Search once more in that window, confined to its region:
+        # the returned x is then the window's, and cost describes it.
+        off = np.flatnonzero(np.any(self._window_start(s.T) != used, axis=1))
+        if off.size:
+            rlo, rhi = self._window_region(used[off])
+            blo, bhi = np.maximum(rlo.T, lo[:, None]), np.minimum(rhi.T, hi[:, None])
+            p_off = (P[:, off] if table is None else np.repeat(table[-1][:, None], off.size, axis=1))
+            st, c, cv, nit = levenberg_marquardt(self._window_evaluator(used[off], cols), x[:, off], p_off, None,
+                                                 np.clip(s[:, off], blo, bhi), blo, bhi, max_iter, tol, atol[off], ftol)
+            s[:, off], conv[off] = st, cv
+            n_iter[off] += nit
+        # the cost under the final weights, on the window at s* (what manifold(s*) uses)
         Hs, Wl = self._local(s.T, self._window_start(s.T), derivative=False, cols=cols)
         r = np.matmul(Hs[:, None, :], Wl)[:, 0].T - x
         p_final = P if table is None else table[-1][:, None]
         cost = (p_final * r * r).sum(0)
         return s, cost, conv, n_iter
+
+    def _window_evaluator(self, starts, cols):
+        """The search's ``evaluate`` on fixed windows ``starts`` (b, m), one per query."""
+        def evaluate(sv, idx):
+            (H, dH), Wl = self._local(sv.T, starts[idx], cols=cols)
+            return np.matmul(H[:, None, :], Wl)[:, 0].T, np.matmul(dH, Wl).transpose(1, 2, 0)
+        return evaluate
+
+    def _window_region(self, start):
+        """Where each window serves: the positions whose :meth:`_window_start` is ``start`` (b, m).
+
+        Returns ``(lo, hi)``, (b, m) each, shrunk by 1e-9 of the node span
+        so that a position on the edge still picks this window (infinite
+        towards the grid's ends, where the window is clipped).
+        """
+        k = self.window
+        lo, hi = np.empty(start.shape), np.empty(start.shape)
+        for i, a in enumerate(self.axes):
+            n, st, eps = len(a), start[:, i], 1e-9 * (a[-1] - a[0])
+            if k % 2:  # the window of the nearest node c = st + (k - 1) / 2; ties go to the lower node
+                mids = 0.5 * (a[:-1] + a[1:])
+                c_lo = np.where(st == 0, 0, st + (k - 1) // 2)
+                c_hi = np.where(st == n - k, n - 1, st + (k - 1) // 2)
+                lo[:, i] = np.where(c_lo == 0, -np.inf, mids[np.maximum(c_lo - 1, 0)] + eps)
+                hi[:, i] = np.where(c_hi == n - 1, np.inf, mids[np.minimum(c_hi, n - 2)] - eps)
+            else:  # the window of the node interval iv = st + k / 2 - 1 holding s
+                iv_lo = np.where(st == 0, 0, st + k // 2 - 1)
+                iv_hi = np.where(st == n - k, n - 2, st + k // 2 - 1)
+                lo[:, i] = np.where(iv_lo == 0, -np.inf, a[iv_lo] + eps)
+                hi[:, i] = np.where(iv_hi == n - 2, np.inf, a[np.minimum(iv_hi + 1, n - 1)] - eps)
+        return lo, hi
 
     def _manifold_for(self, s):
         Hs, Wl = self._local(s, self._window_start(s), derivative=False)

@@ -191,7 +191,7 @@ def levenberg_marquardt(evaluate, x, p, table, s, lo, hi, max_iter, tol, atol, f
     table : (T, d) float or None
         Weights per iteration, ``p(t) = table[min(t, T - 1)]``.
     s : (m, B) float, start positions (inside the box)
-    lo, hi : (m,) float, the search box
+    lo, hi : (m,) float, the search box; or (m, B), one box per query
     max_iter : int
     tol : float, a step below this fraction of the box ends the iteration
     atol : (B,) float, a cost at or below this counts as an exact match
@@ -204,7 +204,9 @@ def levenberg_marquardt(evaluate, x, p, table, s, lo, hi, max_iter, tol, atol, f
     s, cost, converged, n_iter : (m, B), (B,), (B,) bool, (B,) int
     """
     m, B = s.shape
-    lo_c, hi_c, span = lo[:, None], hi[:, None], (hi - lo)[:, None]
+    per_query = np.ndim(lo) == 2  # a box per query, (m, B)
+    lo_c, hi_c = (lo, hi) if per_query else (lo[:, None], hi[:, None])
+    span = hi_c - lo_c
     steps_fixed = 0 if table is None else table.shape[0] - 1
 
     def weights(t, P):
@@ -259,6 +261,8 @@ def levenberg_marquardt(evaluate, x, p, table, s, lo, hi, max_iter, tol, atol, f
             out_s[:, fin], out_cost[fin], out_conv[fin] = S[:, done], C[done], True
             keep = ~done
             idx, S, R, J, C, lam, X, At = idx[keep], S[:, keep], R[:, keep], J[:, :, keep], C[keep], lam[keep], X[:, keep], At[keep]
+            if per_query:
+                lo_c, hi_c, span = lo_c[:, keep], hi_c[:, keep], span[:, keep]
             if P is not None:
                 P = P[:, keep]
     if idx.size:

@@ -63,3 +63,48 @@ def test_cost_is_that_of_the_returned_x_when_the_window_moved_last(k):
     res = local.complete(np.where(p > 0, x, np.nan), p)
     np.testing.assert_allclose(res.x, local.manifold(res.s), atol=1e-14)
     np.testing.assert_allclose(res.cost, ((res.x - x)[:, 2:] ** 2).sum(axis=1), rtol=1e-9, atol=1e-20)
+
+
+@pytest.mark.parametrize("k", [2, 3, 4])
+def test_window_regions_are_exactly_where_each_window_serves(k):
+    """_window_region(start) bounds the positions whose window is start: inside maps to it, just outside does not."""
+    axes = [np.array([0.0, 0.1, 0.35, 0.5, 0.9, 1.0, 1.6]), np.linspace(-1, 1, 5)]
+    local = psom.LocalPSOM.from_function(axes, lambda s: np.c_[s, s[:, :1] * s[:, 1:]], window=k)
+    S = np.random.default_rng(1).uniform([-0.5, -1.5], [2.0, 1.5], (5000, 2))
+    start = local._window_start(S)
+    lo, hi = local._window_region(start)
+    assert np.all((S >= lo) & (S <= hi))
+    for bound, step in ((lo, -1e-6), (hi, 1e-6)):
+        finite = np.isfinite(bound)
+        for i in range(2):
+            edge = S[finite[:, i]].copy()
+            edge[:, i] = bound[finite[:, i], i]
+            assert np.all(local._window_start(edge) == start[finite[:, i]])  # the edge itself still belongs
+            edge[:, i] += step
+            assert np.all(local._window_start(edge)[:, i] != start[finite[:, i], i])  # a hair beyond does not
+
+
+def test_a_search_ending_on_a_window_move_is_confined_to_its_window():
+    """Where the window ping-pongs between two cells, s* is searched again inside the last window's region."""
+    axes = [np.linspace(0, 1, 8)] * 2
+
+    def g(s):
+        return np.c_[s, np.sin(3 * s[:, 0]) * np.cos(2 * s[:, 1]), s[:, 0] * np.exp(s[:, 1])]
+
+    local = psom.LocalPSOM.from_function(axes, g, window=2)
+    x = g(np.random.default_rng(0).uniform(0, 1, (600, 2)))
+    p = np.array([0, 0, 1, 1.0])
+    res = local.complete(np.where(p > 0, x, np.nan), p, max_restarts=0)
+    # every answer is the best of its own window over that window's region (a dense scan of it as reference)
+    start = local._window_start(res.s)
+    lo, hi = local._window_region(start)
+    lo, hi = np.maximum(lo, local.box[0]), np.minimum(hi, local.box[1])
+    worst = 0.0
+    for q in np.argsort(res.cost)[-20:]:  # the largest residuals: where the gaps between windows are
+        u = np.linspace(0, 1, 61)
+        grid = lo[q] + (hi[q] - lo[q]) * np.stack(np.meshgrid(u, u, indexing="ij"), -1).reshape(-1, 2)
+        H, Wl = local._local(grid, np.repeat(start[q:q + 1], len(grid), 0), derivative=False)
+        w = np.matmul(H[:, None, :], Wl)[:, 0]
+        scan = (p * (w - x[q]) ** 2).sum(1).min()
+        worst = max(worst, res.cost[q] - scan)
+    assert worst <= 1e-6
