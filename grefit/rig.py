@@ -94,7 +94,7 @@ class Rectification(NamedTuple):
 
     def remap(self, image, view="left", interpolation=cv2.INTER_LINEAR):
         """Rectify an image of ``view``: (H, W[, C]) -> (H, W[, C])."""
-        m1, m2 = self.map_left if view == "left" else self.map_right
+        m1, m2 = self.map_left if StereoRig._view(view) == "left" else self.map_right  # "Left" is no right view
         return cv2.remap(image, m1, m2, interpolation)
 
 

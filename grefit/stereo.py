@@ -127,6 +127,17 @@ def depth_range_for(palm_pose, reach=0.22, near=0.08):
     return max(near, z - reach), z + reach
 
 
+def _rows(a, k, name):
+    """(N, k) (or one (k,) row) as a float (N, k) array; ``ValueError`` naming ``name`` for other shapes.
+
+    A plain reshape read e.g. (4, 3) points as six pixels without a word.
+    """
+    x = float_array(a, name, kinds="biuf")
+    if x.ndim not in (1, 2) or x.shape[-1] != k:
+        raise ValueError(f"{name} must have shape (N, {k}) (or ({k},) for one), got {x.shape}")
+    return x.reshape(-1, k)
+
+
 def _per_tip(a, B, nt, name, dtype=bool):
     """A per-tip array of shape (n,) or (B, n) broadcast to (B, n); ``ValueError`` naming ``name`` otherwise."""
     x = np.asarray(a, dtype=dtype)
@@ -240,7 +251,8 @@ class TipStereo:
 
     def rectify_points(self, px, view="left"):
         """Pixels (N, 2) of ``view``'s image -> its rectified pixels (N, 2)."""
-        p = np.asarray(px, dtype=np.float64).reshape(-1, 1, 2)
+        view = self.rig._view(view)  # anything but "left" was taken for the right camera
+        p = _rows(px, 2, "px").reshape(-1, 1, 2)
         if p.shape[0] == 0:
             return np.zeros((0, 2))
         if self.identity:
@@ -253,15 +265,17 @@ class TipStereo:
 
     def triangulate(self, rect_px, disparity):
         """Rectified left pixels (N, 2) and disparities (N,) -> left camera frame points (N, 3)."""
-        x = np.asarray(rect_px, dtype=np.float64).reshape(-1, 2)
-        d = np.asarray(disparity, dtype=np.float64).reshape(-1)
+        x = _rows(rect_px, 2, "rect_px")
+        d = float_array(disparity, "disparity", kinds="biuf").reshape(-1)
+        if d.shape != (len(x),):
+            raise ValueError(f"disparity must hold one number per point ({len(x)}), got shape {np.shape(disparity)}")
         h = np.c_[x, d, np.ones_like(d)] @ self.Q.T
         Xr = h[:, :3] / h[:, 3:4]
         return Xr @ self.R1  # R1 rotates camera -> rectified: X_cam = R1^T X_rect
 
     def disparity_of(self, points_cam):
         """Expected rectified disparity (N,) of left-camera points (N, 3)."""
-        P = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3) @ self.R1.T
+        P = _rows(points_cam, 3, "points_cam") @ self.R1.T
         return self.fB / P[:, 2] + self.doff
 
     # -- measurement ----------------------------------------------------------

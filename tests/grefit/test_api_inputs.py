@@ -268,3 +268,44 @@ def test_pipeline_checks_batches(pipeline):
         pipeline.process(np.arange(4), L.astype(float), L, detections=_dets(4), right_detections=_dets(4), warm=False)
     res = pipeline.process(np.arange(0), L[:0], L[:0], detections=_dets(0), right_detections=_dets(0))
     assert res.angles_deg.shape == (0, 20) and res.tips_cam.shape == (0, 5, 3) and res.frames.shape == (0,)
+
+
+def _skewed_rig():
+    """A rig whose rectification is not the identity (rotation, distortion, two different cameras)."""
+    import cv2
+
+    K1 = np.array([[700.0, 0, 330], [0, 705, 250], [0, 0, 1]])
+    K2 = np.array([[720.0, 0, 310], [0, 718, 235], [0, 0, 1]])
+    R = cv2.Rodrigues(np.array([0.01, -0.03, 0.02]))[0]
+    return StereoRig(K1, [-0.2, 0.05, 0.001, -0.001, 0], K2, [-0.15, 0.03, -0.001, 0.002, 0], R,
+                     [-0.08, 0.002, 0.003], (640, 480))
+
+
+def test_tip_stereo_geometry_names_its_view_and_shapes():
+    import cv2
+
+    from grefit.stereo import TipStereo
+
+    rig = _skewed_rig()
+    st = TipStereo(rig)
+    px = np.array([[100.0, 120.0], [500.0, 300.0]])
+    rect = rig.rectify()
+    ref = cv2.undistortPoints(px.reshape(-1, 1, 2), rig.K1, rig.D1, R=rect.R1, P=rect.P1).reshape(-1, 2)
+    assert np.allclose(st.rectify_points(px, "left"), ref)
+    # any view but "left" was rectified as the right camera without a word
+    for bad in ("Left", "l", None):
+        with pytest.raises(ValueError, match="view must be 'left' or 'right'"):
+            st.rectify_points(px, bad)
+        with pytest.raises(ValueError, match="view must be 'left' or 'right'"):
+            rect.remap(np.zeros((480, 640), np.uint8), bad)
+    # (4, 3) was reshaped into six pixels, (3, 2) into two points
+    with pytest.raises(ValueError, match=r"px must have shape \(N, 2\)"):
+        st.rectify_points(np.zeros((4, 3)))
+    with pytest.raises(ValueError, match=r"points_cam must have shape \(N, 3\)"):
+        st.disparity_of(np.ones((3, 2)))
+    with pytest.raises(ValueError, match="disparity must hold one number per point"):
+        st.triangulate(px, [10.0, 20.0, 30.0])
+    # one point as a flat row still works, and triangulate inverts disparity_of
+    X = np.array([0.02, -0.01, 0.4])
+    x = st.rectify_points(rig.project(X)[0])
+    assert np.allclose(st.triangulate(x, st.disparity_of(X)), X, atol=1e-6)
