@@ -184,6 +184,20 @@ def load_stereo_calibration(path=None):
     return doc
 
 
+def _placement_differs(posture, rig, palm_pose):
+    """What of ``rig`` and ``palm_pose`` ("rig", "palm_pose") differs from those ``posture`` was built with; "" if none."""
+    if posture.rig is not rig:
+        a, b = posture.rig, rig
+        if tuple(a.image_size) != tuple(b.image_size) or not all(
+                np.shape(getattr(a, k)) == np.shape(getattr(b, k)) and np.allclose(getattr(a, k), getattr(b, k))
+                for k in ("K1", "D1", "K2", "D2", "R", "T")):
+            return "rig"
+    if posture.palm_pose is not palm_pose and not (
+            np.allclose(posture.palm_pose.R, palm_pose.R) and np.allclose(posture.palm_pose.t, palm_pose.t)):
+        return "palm_pose"
+    return ""
+
+
 def _hand_length(hand):
     return float(getattr(hand, "hand_length_mm", float("nan")))
 
@@ -306,6 +320,13 @@ class Pipeline:
             posture = HandPosture(self.hand, rig=rig, palm_pose=palm_pose, tip_depth_mix=k)
         elif not posture.placed:
             raise ValueError("the pipeline needs a HandPosture built with its rig and palm_pose")
+        else:
+            # its pixel and stereo-observed embeddings hold that rig's and pose's projections: another's
+            # would give mono and template answers wrong by centimetres without a word
+            differ = _placement_differs(posture, rig, palm_pose)
+            if differ:
+                raise ValueError(f"the HandPosture was built for another {differ} than the pipeline's; "
+                                 "build it with HandPosture(hand, rig=rig, palm_pose=palm_pose)")
         self.posture = posture
         if stereo_mode not in STEREO_MODES:
             raise ValueError(f"stereo_mode must be one of {', '.join(STEREO_MODES)}, got {stereo_mode!r}")

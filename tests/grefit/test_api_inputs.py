@@ -309,3 +309,25 @@ def test_tip_stereo_geometry_names_its_view_and_shapes():
     X = np.array([0.02, -0.01, 0.4])
     x = st.rectify_points(rig.project(X)[0])
     assert np.allclose(st.triangulate(x, st.disparity_of(X)), X, atol=1e-6)
+
+
+def test_pipeline_refuses_a_posture_built_for_another_placement(posture):
+    from grefit.pipeline import Pipeline
+    from grefit.posture import mono_couple
+
+    rig, pose = default_rig(), default_palm_pose()
+    moved = PalmPose(pose.R, pose.t + np.array([0.03, 0.0, 0.05]))
+    # the mono PSOMs' pixels are the default pose's projections: at the moved pose the answer was
+    # tens of degrees off (or the tips rejected) without a word
+    with pytest.raises(ValueError, match="built for another palm_pose"):
+        Pipeline(rig, moved, mono=True, posture=posture)
+    with pytest.raises(ValueError, match="built for another rig"):
+        Pipeline(_skewed_rig(), pose, posture=posture)
+    # equal placements loaded afresh are the same placement; built right, the moved pose's pixels give the angles
+    assert Pipeline(default_rig(), default_palm_pose(), posture=posture).posture is posture
+    angles = HAND.couple(mono_couple(np.array([[10.0, 10, 20, 0, 5, 20, 0, 0, 0, 30, 0, 0, 0, 10, 0, 0, 0, 5, 0, 0]]),
+                                     HAND.limits_deg))
+    px = rig.project(moved.apply(HAND.fingertips(angles)[0]))[None]
+    res = Pipeline(rig, moved, mono=True).process([0], np.zeros((1, 480, 640, 3), np.uint8),
+                                                  detections=Detections(px, np.ones((1, 5)), np.ones(1, bool)), warm=False)
+    assert res.found.all() and np.abs(res.angles_deg - angles).max() < 3.0
