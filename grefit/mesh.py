@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ._arrays import float_array
 from .hand import FINGERS, SEGMENT_NAMES, HandModel
 
 __all__ = ["segment_meshes", "posed_scene", "export_mesh", "SKIN_RGB", "mesh_arrays"]
@@ -151,9 +152,14 @@ def posed_scene(angles_deg, hand=None, transform=None, skin_rgb=SKIN_RGB):
         holds ``segment_id`` (1–16, as in rendered id images).
     """
     hand = hand or HandModel()
+    if np.shape(angles_deg) != (20,):  # forward() takes a batch: a (B, 20) one was posed as its first posture
+        raise ValueError(f"angles_deg must have shape (20,) (one posture), got {np.shape(angles_deg)}")
     frames = hand.forward(angles_deg)[0]
     if transform is not None:
-        frames = np.asarray(transform, dtype=float) @ frames
+        M = float_array(transform, "transform")
+        if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+            raise ValueError(f"transform must be a finite (4, 4) homogeneous matrix, got shape {M.shape}")
+        frames = M @ frames
     rgba = np.array([*skin_rgb, 1.0]) * 255
     scene = trimesh.Scene()
     for k, m in enumerate(segment_meshes(hand)):

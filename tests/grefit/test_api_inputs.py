@@ -331,3 +331,24 @@ def test_pipeline_refuses_a_posture_built_for_another_placement(posture):
     res = Pipeline(rig, moved, mono=True).process([0], np.zeros((1, 480, 640, 3), np.uint8),
                                                   detections=Detections(px, np.ones((1, 5)), np.ones(1, bool)), warm=False)
     assert res.found.all() and np.abs(res.angles_deg - angles).max() < 3.0
+
+
+def test_posed_scene_poses_one_posture():
+    from grefit import mesh
+    from grefit.synth import GESTURES
+
+    two = np.stack([GESTURES["fist"], GESTURES["open"]])
+    # a (2, 20) batch was posed as its first posture, export_mesh wrote a fist without a word
+    with pytest.raises(ValueError, match=r"angles_deg must have shape \(20,\) \(one posture\), got \(2, 20\)"):
+        mesh.posed_scene(two)
+    with pytest.raises(ValueError, match="angles_deg must have shape"):
+        mesh.export_mesh("never_written.glb", two)
+    with pytest.raises(ValueError, match=r"transform must be a finite \(4, 4\)"):
+        mesh.posed_scene(GESTURES["open"], transform=np.eye(3))
+    # one posture: the distal segments' tip poles sit on the hand model's fingertips, moved by the transform
+    pose = default_palm_pose()
+    scene = mesh.posed_scene(GESTURES["point"], transform=pose.matrix)
+    tips = pose.apply(HAND.fingertips(GESTURES["point"]))
+    for d, f in enumerate(("thumb", "index", "middle", "ring", "little")):
+        v = scene.geometry[f"{f}_distal"].vertices
+        assert np.min(np.linalg.norm(v - tips[d], axis=1)) < 1e-9
