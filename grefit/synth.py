@@ -43,6 +43,10 @@ def gesture(**joints):
     ``thumb=(cmc_abd, cmc_flex, mcp)`` likewise (IP follows).
     """
     a = np.zeros(N_JOINTS)
+    unknown = sorted(k for k in joints if k not in FINGERS and k not in JOINT_NAMES)
+    if unknown:  # was "tuple.index(x): x not in tuple"
+        raise ValueError(f"gesture: unknown joint or finger name(s) {', '.join(unknown)}; "
+                         f"use a finger ({', '.join(FINGERS)}) or a joint name such as index_pip_flex")
     for key, val in joints.items():
         if key in FINGERS:
             d = FINGERS.index(key)
@@ -68,13 +72,33 @@ GESTURES = {
 }
 
 
+def _count(n, name):
+    """``n`` as a count >= 0; ``ValueError`` naming ``name`` otherwise (2.5 was cut to 2, -1 a numpy error)."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) and not (
+            isinstance(n, (float, np.floating)) and float(n).is_integer()):
+        raise ValueError(f"{name} must be a whole number, got {n!r}")
+    if n < 0:
+        raise ValueError(f"{name} must be >= 0, got {n!r}")
+    return int(n)
+
+
+def _generator(rng):
+    """A numpy Generator, or one seeded by the integer ``rng`` (the same draws for the same seed)."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
+        return np.random.default_rng(int(rng))
+    raise TypeError(f"rng must be a numpy.random.Generator or a seed (an integer >= 0), got {rng!r}")
+
+
 def random_postures(n, rng, coupled=True, hand=None):
     """Random postures, uniform within the joint limits.
 
     Parameters
     ----------
     n : int
-    rng : numpy.random.Generator
+    rng : numpy.random.Generator or int
+        The random source, or its seed.
     coupled : bool
         Apply :meth:`HandModel.couple` (the DIP and thumb-IP angles then
         follow PIP and thumb MCP instead of being drawn).
@@ -86,8 +110,9 @@ def random_postures(n, rng, coupled=True, hand=None):
         Degrees.
     """
     hand = hand or _HAND
+    n, rng = _count(n, "n"), _generator(rng)
     lo, hi = hand.limits_deg[:, 0], hand.limits_deg[:, 1]
-    a = rng.uniform(lo, hi, size=(int(n), N_JOINTS))
+    a = rng.uniform(lo, hi, size=(n, N_JOINTS))
     return hand.couple(a) if coupled else a
 
 
@@ -97,7 +122,8 @@ def smooth_trajectory(n_frames, rng, fps=30.0, hand=None, p_gesture=0.35, key_in
     Parameters
     ----------
     n_frames : int
-    rng : numpy.random.Generator
+    rng : numpy.random.Generator or int
+        The random source, or its seed.
     fps : float
         Frames per second (sets how many frames lie between key postures).
     hand : HandModel, optional
@@ -113,8 +139,21 @@ def smooth_trajectory(n_frames, rng, fps=30.0, hand=None, p_gesture=0.35, key_in
         Degrees; coupled and within the limits at every frame.
     """
     hand = hand or _HAND
-    n_frames = int(n_frames)
-    if n_frames <= 0:
+    n_frames, rng = _count(n_frames, "n_frames"), _generator(rng)
+    try:
+        fps, lo_s, hi_s, p_gesture = float(fps), *map(float, key_interval_s), float(p_gesture)
+    except (TypeError, ValueError):
+        raise ValueError(f"fps, key_interval_s (two seconds) and p_gesture must be numbers, "
+                         f"got {fps!r}, {key_interval_s!r}, {p_gesture!r}") from None
+    if not 0 < fps < np.inf:  # 0 divided by zero, a negative rate gave one key posture for the whole path
+        raise ValueError(f"fps must be positive, got {fps!r}")
+    if not 0 < lo_s <= hi_s < np.inf:  # a zero interval never reached the end: an endless loop
+        raise ValueError(f"key_interval_s must be (shortest, longest) seconds with 0 < shortest <= longest, "
+                         f"got {key_interval_s!r}")
+    if not 0 <= p_gesture <= 1:
+        raise ValueError(f"p_gesture must be a probability in [0, 1], got {p_gesture!r}")
+    key_interval_s = (lo_s, hi_s)
+    if n_frames == 0:
         return np.zeros((0, N_JOINTS))
     duration = (n_frames - 1) / float(fps)
     times = [0.0]

@@ -6,7 +6,7 @@ import pytest
 from grefit.hand import FINGERS, JOINT_NAMES, HandModel, segment_index
 from grefit.render import Renderer
 from grefit.rig import default_palm_pose, default_rig
-from grefit.synth import GESTURES, random_postures, render_stereo, smooth_trajectory
+from grefit.synth import GESTURES, gesture, random_postures, render_stereo, smooth_trajectory
 
 HAND = HandModel()
 
@@ -137,3 +137,31 @@ def test_open_hand_all_visible_and_offscreen_not(renderer):
 
 def test_joint_names_cover_postures():
     assert len(JOINT_NAMES) == random_postures(1, np.random.default_rng(0)).shape[1]
+
+
+def test_synth_arguments_are_checked():
+    rng = np.random.default_rng(0)
+    for bad in (2.5, -1, "3", True):  # 2.5 was cut to 2, -1 a numpy error
+        with pytest.raises(ValueError, match="n must be"):
+            random_postures(bad, rng)
+        with pytest.raises(ValueError, match="n_frames must be"):
+            smooth_trajectory(bad, rng)
+    for fps in (0, -30.0, float("nan")):  # 0: ZeroDivisionError; -30: one frozen key posture
+        with pytest.raises(ValueError, match="fps must be positive"):
+            smooth_trajectory(5, rng, fps=fps)
+    for interval in ((0.0, 0.0), (1.0, 0.5), (1.0,)):  # (0, 0) never reached the end of the clip
+        with pytest.raises(ValueError, match="key_interval_s"):
+            smooth_trajectory(5, rng, key_interval_s=interval)
+    with pytest.raises(ValueError, match="p_gesture"):
+        smooth_trajectory(5, rng, p_gesture=1.5)
+    with pytest.raises(ValueError, match="unknown joint or finger name.*index_pip"):
+        gesture(index_pip=30.0)  # was "tuple.index(x): x not in tuple"
+    with pytest.raises(TypeError, match="rng must be a numpy.random.Generator or a seed"):
+        random_postures(3, None)
+
+
+def test_an_integer_seed_is_its_generator():
+    # a seed stands for default_rng(seed): the same draws; it was an AttributeError
+    assert np.array_equal(random_postures(4, 7), random_postures(4, np.random.default_rng(7)))
+    assert np.array_equal(smooth_trajectory(20, 3), smooth_trajectory(20, np.random.default_rng(3)))
+    assert random_postures(3.0, 0).shape == (3, 20) and random_postures(0, 0).shape == (0, 20)
