@@ -49,6 +49,8 @@ import numpy as np
 
 import psom
 
+from .hand import JOINT_NAMES
+
 __all__ = ["HandPosture", "PostureResult", "PostureTracker", "mono_couple", "finger_joint_index",
            "DEFAULT_NODES", "MONO_COUPLING", "SEARCH", "SEARCH_MONO", "REJECT_RESIDUAL", "FUSED_OBSERVED_WEIGHT"]
 
@@ -132,6 +134,10 @@ def mono_couple(angles_deg, limits_deg):
     """
     a = np.array(angles_deg, dtype=float, copy=True)
     lim = np.asarray(limits_deg, dtype=float)
+    if a.ndim not in (1, 2) or a.shape[-1] != 20:  # 19 angles were coupled as if a digit's joints were there
+        raise ValueError(f"angles_deg must have shape (20,) or (B, 20), got {a.shape}")
+    if lim.shape != (20, 2):
+        raise ValueError(f"limits_deg must have shape (20, 2), got {lim.shape}")
     for f in range(5):
         j1, j2 = finger_joint_index(f)[1:3]
         frac = (a[..., j1] - lim[j1, 0]) / (lim[j1, 1] - lim[j1, 0])
@@ -230,8 +236,11 @@ class HandPosture:
         self.reject_residual = dict(REJECT_RESIDUAL)
         self.fingers = tuple(FINGERS)
         self.limits = np.asarray(hand_model.limits_deg, dtype=float)
-        if len(nodes) != 3 or any(int(n) < 2 for n in nodes):
-            raise ValueError(f"nodes must be three counts >= 2, got {nodes!r}")
+        # whole numbers only: (4, 4, 5.5) was cut to (4, 4, 5) and the string "445" read as (4, 4, 5)
+        if isinstance(nodes, (str, bytes)) or np.ndim(nodes) != 1 or len(nodes) != 3 or not all(
+                isinstance(n, (int, np.integer, float, np.floating)) and not isinstance(n, bool)
+                and float(n).is_integer() and n >= 2 for n in nodes):
+            raise ValueError(f"nodes must be three whole counts >= 2, got {nodes!r}")
         self.nodes = tuple(int(n) for n in nodes)
         make = {"chebyshev": psom.chebyshev_nodes, "equidistant": psom.equidistant_nodes}.get(node_kind)
         if make is None:
@@ -428,6 +437,12 @@ class HandPosture:
             prev = _like(prev_angles, B, (20,), "prev_angles").copy()
             if not np.all(np.isfinite(prev)):
                 raise ValueError("prev_angles holds NaN or inf")
+            # held digits return them as given, and PostureResult.angles_deg lie within the limits
+            out = (prev < self.limits[:, 0] - 1e-6) | (prev > self.limits[:, 1] + 1e-6)
+            if np.any(out):
+                j = int(np.flatnonzero(out.any(axis=0))[0])
+                raise ValueError(f"prev_angles must lie within the joint limits: {JOINT_NAMES[j]} is "
+                                 f"{prev[out[:, j], j][0]:g} deg, outside [{self.limits[j, 0]:g}, {self.limits[j, 1]:g}]")
         d = self.d
         angles = prev.copy()
         s_out = np.full((B, 5, 3), np.nan)
@@ -550,6 +565,7 @@ class PostureTracker:
         Parameters
         ----------
         measurements : (B, 5, 3) metres hand frame ((B, 5, 6) fused), or (B, 5, 2) pixels in mono mode
+            (one frame without the batch axis: an unbatched result)
         found : (B, 5) bool
         mode : str, optional
             What the measurements are, for this batch (default: the tracker's mode).
@@ -558,6 +574,12 @@ class PostureTracker:
         -------
         PostureResult
         """
+        # one frame (5, k) is a batch of one, answered unbatched as HandPosture.solve does (it was a numpy
+        # concatenate error)
+        single = np.ndim(measurements) == 2
+        if single:
+            measurements = np.asarray(measurements)[None]
+            found = np.asarray(found)[None] if np.ndim(found) == 1 else found
         found = np.asarray(found, dtype=bool)
         solve = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
                  "fused": self.posture.solve_fused, "mono": self.posture.solve_mono}[mode or self.mode]
@@ -589,7 +611,7 @@ class PostureTracker:
             res.tips_hand[:] = self.posture.fingertips(res.angles_deg)
         self.last_angles = res.angles_deg[-1].copy()
         self.last_s = own[-1].copy()
-        return res
+        return PostureResult(*(getattr(res, k)[0] for k in PostureResult.__dataclass_fields__)) if single else res
 
 
 def _pick(a, b, take_b):

@@ -221,3 +221,43 @@ def test_bad_arguments(hand):
         HandPosture(hand).solve_mono(np.zeros((5, 2)))
     with pytest.raises(ValueError):
         PostureTracker(HandPosture(hand), mode="x")
+
+
+@pytest.mark.parametrize("nodes", [(4, 4, 5.5), "445", (4, 4), (4, 4, 1), (4, 4, True)])
+def test_node_counts_must_be_three_whole_numbers(hand, nodes):
+    # (4, 4, 5.5) was built as (4, 4, 5) and the string "445" as (4, 4, 5)
+    with pytest.raises(ValueError, match="nodes must be three whole counts >= 2"):
+        HandPosture(hand, nodes=nodes)
+
+
+def test_mono_couple_checks_its_shapes(hand):
+    with pytest.raises(ValueError, match=r"angles_deg must have shape \(20,\) or \(B, 20\), got \(19,\)"):
+        mono_couple(np.zeros(19), hand.limits_deg)
+    with pytest.raises(ValueError, match=r"limits_deg must have shape \(20, 2\)"):
+        mono_couple(np.zeros(20), hand.limits_deg[:, 0])
+
+
+def test_held_digits_stay_within_the_limits(hand):
+    post = HandPosture(hand)
+    tips = hand.fingertips(np.zeros(20))
+    tips[2] = np.nan  # the middle finger not found: it holds prev_angles, which were returned as given
+    bad = np.zeros(20)
+    bad[10] = 200.0
+    with pytest.raises(ValueError, match=r"prev_angles must lie within the joint limits: middle_pip_flex is 200"):
+        post.solve(tips, prev_angles=bad)
+    held = hand.couple(np.full(20, 10.0))
+    res = post.solve(tips, prev_angles=held)
+    assert not res.found[2] and np.array_equal(res.angles_deg[8:12], held[8:12])
+
+
+def test_tracker_takes_one_frame_unbatched(hand):
+    angles = random_test_postures(3, 11, hand)
+    tips = hand.fingertips(angles)
+    batched = PostureTracker(HandPosture(hand)).update(tips, np.ones((3, 5), bool))
+    one = PostureTracker(HandPosture(hand))
+    # a (5, 3) frame ended in numpy's concatenate error; it is a batch of one, answered unbatched
+    for b in range(3):
+        res = one.update(tips[b], np.ones(5, bool))
+        assert res.angles_deg.shape == (20,) and res.found.shape == (5,) and res.s.shape == (5, 3)
+        np.testing.assert_allclose(res.angles_deg, batched.angles_deg[b], atol=1e-9)
+        np.testing.assert_allclose(res.tips_hand, tips[b], atol=2e-3)  # metres: the FK of the answer is the input
