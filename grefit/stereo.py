@@ -51,6 +51,9 @@ __all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera", "depth_rang
            "DEFAULT_STEREO_MODE"]
 
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+#: Least weighted grey-level variance (levels^2: a standard deviation of half a level) of a right-view window
+#: for its correlation score to mean anything; flatter windows score 0.
+_FLAT_VAR = 0.25
 
 #: :meth:`TipStereo.triangulate_pairs`: the largest row disagreement (pixels) of a
 #: tip located in both rectified views.  Measured on 200 rendered postures (CNN
@@ -486,8 +489,13 @@ class TipStereo:
         Fb1, Fb2 = Fb[:, :n], Fb[:, n:]
         prods = np.stack([(Fb1 * Ft[:, :n]).sum(axis=1), (Fb1 * Ft[:, n:]).sum(axis=1), (Fb2 * Ft[:, n:]).sum(axis=1)], axis=1)
         num, s1, s2 = np.moveaxis(sfft.irfft(prods, N, axis=2)[:, :, :npos], 1, 0)
-        var_b = np.maximum(s2.astype(np.float64) - s1.astype(np.float64) ** 2, 1e-6)
-        return num / np.sqrt(var_b * np.maximum(var_t, 1e-6)[:, None]), var_t.astype(np.float64)
+        var_b = s2.astype(np.float64) - s1.astype(np.float64) ** 2
+        # a flat window (a plain background, saturated skin) has no correlation with anything: its variance
+        # and the numerator are float32 round-off (~0.015 grey levels^2 for 8-bit bands), and their ratio
+        # gave scores of 10-1000 that outranked the true match; so below _FLAT_VAR the score is 0
+        flat = var_b < _FLAT_VAR
+        score = num / np.sqrt(np.maximum(var_b, _FLAT_VAR) * np.maximum(var_t, 1e-6)[:, None])
+        return np.clip(np.where(flat, 0.0, score), -1.0, 1.0), var_t.astype(np.float64)
 
     def _match(self, L, R, bidx, xi, yi, direction, limits=None):
         n, k, W = self.n, self.half, self.width

@@ -256,3 +256,27 @@ def test_triangulate_pairs_checks_the_row_and_the_depth_range():
         st.triangulate_pairs(left, right[:4])
     with pytest.raises(ValueError, match="epipolar_px"):
         st.triangulate_pairs(left, right, epipolar_px=0)
+
+
+def test_flat_windows_score_zero_not_round_off():
+    # sparse blobs on a flat grey: along a wide search (a near, wide-baseline rig) most right windows are
+    # flat; their float32 variance and numerator are round-off, and the ratio scored up to ~1000, beating
+    # the true match (then refused by the left-right check, or taken)
+    tex = blob_texture(1, n=2500)
+    d = 120.0
+    left, right = draw(tex), draw(tex, d)
+    rig = StereoRig(K, np.zeros(5), K, np.zeros(5), np.eye(3), [-0.03, 0, 0], (W, H))
+    st = TipStereo(rig, depth_range=(0.12, 0.32))
+    assert st.d_hi - st.d_lo > 100  # a long band
+    rng = np.random.default_rng(0)
+    tips = np.c_[rng.uniform(d + 10, W - 10, 40), rng.uniform(10, H - 10, 40)]
+    m = st.measure(left, right, tips)
+    assert np.nanmax(m.score) <= 1.0 + 1e-6  # a correlation coefficient
+    flat = np.zeros((1, st.n, st.band_width, 3), np.uint8) + 128
+    tmpl = left[None, :st.n, :st.n].astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+    w = np.full((1, st.n, st.n), 1.0 / st.n ** 2, np.float32)
+    scores, _ = st._ncc(flat[..., 0].astype(np.float32), tmpl, w)
+    assert np.all(scores == 0.0)
+    ok = m.ok[0]
+    assert ok.sum() >= 21  # 18 before: true matches lost to round-off peaks (the rest: flat templates, refused)
+    np.testing.assert_allclose(m.disparity[0][ok], d, atol=0.05)
