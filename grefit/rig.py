@@ -151,7 +151,10 @@ class StereoRig:
             if not (K[0, 0] > 0 and K[1, 1] > 0):
                 raise ValueError(f"{name} needs positive focal lengths fx, fy (pixels), got {K[0, 0]:g}, {K[1, 1]:g}")
             if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
-                raise ValueError(f"{name} is not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
+                raise ValueError(f"{name} is not a camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
+            if K[0, 1] != 0.0:  # cv2.projectPoints / undistortPoints / stereoRectify drop it, the renderer did not
+                raise ValueError(f"{name} has a skew K[0, 1] = {K[0, 1]:g}; OpenCV's camera model (projection, "
+                                 "rectification, triangulation) has none: calibrate with it fixed at 0")
         if not np.linalg.norm(self.T) > 1e-6:
             raise ValueError(f"T is zero: the two cameras coincide, a stereo rig needs a baseline (got {self.T.tolist()})")
         self.image_size = _image_size(image_size)

@@ -270,7 +270,7 @@ def test_pipeline_checks_batches(pipeline):
     assert res.angles_deg.shape == (0, 20) and res.tips_cam.shape == (0, 5, 3) and res.frames.shape == (0,)
 
 
-def _skewed_rig():
+def _tilted_rig():
     """A rig whose rectification is not the identity (rotation, distortion, two different cameras)."""
     import cv2
 
@@ -286,7 +286,7 @@ def test_tip_stereo_geometry_names_its_view_and_shapes():
 
     from grefit.stereo import TipStereo
 
-    rig = _skewed_rig()
+    rig = _tilted_rig()
     st = TipStereo(rig)
     px = np.array([[100.0, 120.0], [500.0, 300.0]])
     rect = rig.rectify()
@@ -322,7 +322,7 @@ def test_pipeline_refuses_a_posture_built_for_another_placement(posture):
     with pytest.raises(ValueError, match="built for another palm_pose"):
         Pipeline(rig, moved, mono=True, posture=posture)
     with pytest.raises(ValueError, match="built for another rig"):
-        Pipeline(_skewed_rig(), pose, posture=posture)
+        Pipeline(_tilted_rig(), pose, posture=posture)
     # equal placements loaded afresh are the same placement; built right, the moved pose's pixels give the angles
     assert Pipeline(default_rig(), default_palm_pose(), posture=posture).posture is posture
     angles = HAND.couple(mono_couple(np.array([[10.0, 10, 20, 0, 5, 20, 0, 0, 0, 30, 0, 0, 0, 10, 0, 0, 0, 5, 0, 0]]),

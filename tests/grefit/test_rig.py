@@ -156,3 +156,16 @@ def test_the_image_size_must_be_whole_numbers(tmp_path, size, message):
     else:
         with pytest.raises(ValueError, match=message):
             StereoRig.load(path)
+
+
+def test_a_skewed_camera_matrix_is_refused():
+    # cv2.projectPoints and cv2.undistortPoints ignore K[0, 1]: such a rig's labels, rectification and
+    # triangulation disagreed with its renders (which drew the skew) by s * y / z pixels
+    K = np.array([[800.0, 50.0, 320.0], [0, 800.0, 240.0], [0, 0, 1]])
+    X = np.array([[0.1, 0.1, 1.0]])
+    assert np.allclose(cv2.projectPoints(X, np.zeros(3), np.zeros(3), K, np.zeros(5))[0].ravel(), [400.0, 320.0])
+    plain = K.copy()
+    plain[0, 1] = 0.0
+    with pytest.raises(ValueError, match=r"K2 has a skew K\[0, 1\] = 50"):
+        StereoRig(plain, np.zeros(5), K, np.zeros(5), np.eye(3), [-0.06, 0, 0])
+    StereoRig(plain, np.zeros(5), plain, np.zeros(5), np.eye(3), [-0.06, 0, 0])
