@@ -352,3 +352,15 @@ def test_posed_scene_poses_one_posture():
     for d, f in enumerate(("thumb", "index", "middle", "ring", "little")):
         v = scene.geometry[f"{f}_distal"].vertices
         assert np.min(np.linalg.norm(v - tips[d], axis=1)) < 1e-9
+
+
+def test_whole_number_settings_are_not_cut(posture):
+    from grefit.pipeline import Pipeline
+    from grefit.stereo import TipStereo
+
+    for kw in (dict(half=5.5), dict(half=True), dict(lk_iter=2.5), dict(lk_iter=-1), dict(fallback_half=3.5)):
+        with pytest.raises(ValueError, match=f"{next(iter(kw))} must be"):
+            TipStereo(default_rig(), **kw)
+    with pytest.raises(ValueError, match="refine must be a whole number"):
+        Pipeline(default_rig(), default_palm_pose(), posture=posture, refine=1.5)
+    assert TipStereo(default_rig(), half=6.0, fallback_half=None).n == 13
