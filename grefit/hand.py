@@ -96,6 +96,7 @@ N_SEGMENTS = 16
 _JOINT_LIKE = re.compile(r"^(thumb|index|middle|ring|little|pinky).|mcp|pip|dip|cmc|(flex|abd)$")
 
 DIP_PER_PIP = 2.0 / 3.0
+_MIN_HAND_MM = 10.0  # shorter "hands" are lengths given in metres or centimetres
 THUMB_IP_PER_MCP = 1.0
 THUMB_PRONATION_DEG = 35.0
 _THUMB_REST_DEG = 40.0  # thumb metacarpal direction, radial from +y, at zero angles
@@ -213,6 +214,9 @@ class HandModel:
             raise TypeError(f"hand_length_mm must be a number of millimetres, got {hand_length_mm!r}") from None
         if not np.isfinite(L) or L <= 0:
             raise ValueError(f"hand_length_mm must be positive, got {hand_length_mm!r}")
+        if L < _MIN_HAND_MM:  # 0.185 is a 185 mm hand in metres: it built a hand a fifth of a millimetre long
+            raise ValueError(f"hand_length_mm is in millimetres (an adult's is 180-190), got {hand_length_mm!r}: "
+                             f"lengths under {_MIN_HAND_MM:g} mm are refused (metres given?)")
         self.hand_length_mm = L
         Lm = L / 1000.0
         self.joint_names = JOINT_NAMES

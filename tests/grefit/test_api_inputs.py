@@ -48,6 +48,10 @@ def test_hand_length_must_be_a_number():
         HandModel("abc")
     with pytest.raises(TypeError, match="hand_length_mm"):
         HandModel(None)
+    # a length in metres built a hand a fifth of a millimetre long, fingertips and all
+    with pytest.raises(ValueError, match=r"hand_length_mm is in millimetres .* got 0.185"):
+        HandModel(0.185)
+    assert HandModel(10.0).hand_length_mm == 10.0
 
 
 # -- grefit.rig -----------------------------------------------------------------------------------------------
