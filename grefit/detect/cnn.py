@@ -38,7 +38,7 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from .common import DATA_DIR, N_TIPS, Detections, as_batch
+from .common import DATA_DIR, N_TIPS, TRAINED_SIZE, Detections, as_batch
 
 __all__ = ["CNNDetector", "CoarseNet", "MidNet", "FineNet", "split_state", "MID_CROP", "soft_argmax",
            "local_soft_argmax", "DOWN", "COARSE_DOWN", "COARSE_CELL", "CROP", "DEFAULT_WEIGHTS", "coarse_to_full", "full_to_coarse"]
@@ -54,6 +54,8 @@ FINE_PASSES = 1  # stage-3 passes, each re-centred on the last answer
 DUPLICATE_PX = 6.0  # two fingers' answers closer than this (full-resolution pixels) claim one tip
 EXCLUDE_CELLS = 2.0  # radius (stage-1 cells) round the claimed tips where a relocated finger may not look
 RETURN_PX = 6.0  # a relocated finger whose mid and fine stages bring it back this close claims the tip
+#: views whose width differs from :data:`TRAINED_SIZE`'s by more than this fraction are detected resized to it
+RESCALE_TOL = 0.1
 
 
 def _cbr(cin, cout, k=3, s=1, d=1):
@@ -359,8 +361,30 @@ class CNNDetector:
         return cls(nets["coarse"], nets.get("mid"), nets["fine"], threads=threads, **options)
 
     def detect(self, images):
-        """Fingertips in ``images`` ((H, W, 3) or (B, H, W, 3) uint8 RGB) -> :class:`Detections`."""
-        return self._detect(images, self.fine_passes)
+        """Fingertips in ``images`` ((H, W, 3) or (B, H, W, 3) uint8 RGB) -> :class:`Detections`.
+
+        The nets learnt the hand at the scale of :data:`TRAINED_SIZE` views;
+        views more than :data:`RESCALE_TOL` wider or narrower are resized to
+        that width first (the same field of view assumed) and the tips mapped
+        back to their pixels.
+        """
+        return self._scaled(images, self.fine_passes)
+
+    def _scaled(self, images, fine_passes):
+        """:meth:`_detect` at the trained scale (see :meth:`detect`)."""
+        least = CROP if self.mid is None else 2 * MID_CROP
+        imgs = as_batch(images, min_size=least)
+        b, h, w, _ = imgs.shape
+        s = w / TRAINED_SIZE[0]
+        size = (TRAINED_SIZE[0], int(round(h / s)))
+        if b == 0 or abs(s - 1.0) <= RESCALE_TOL or size[1] < least:  # (a strip too low to resize: as it is)
+            return self._detect(imgs, fine_passes)
+        # a hand twice the trained size in pixels was found 13-85 px off (1280x960 at twice the focal length)
+        interp = cv2.INTER_AREA if s > 1 else cv2.INTER_LINEAR
+        det = self._detect(np.stack([cv2.resize(im, size, interpolation=interp) for im in imgs]), fine_passes)
+        # pixel centres at integers in both images: x_full + 0.5 = (x_small + 0.5) * w / w_small
+        xy = (det.xy + 0.5) * np.array([w / size[0], h / size[1]]) - 0.5
+        return Detections(xy=xy, confidence=det.confidence, hand=det.hand)
 
     @torch.inference_mode()
     def _detect(self, images, fine_passes):
@@ -398,7 +422,7 @@ class CNNDetector:
 
         About half of :meth:`detect`'s time; a few pixels less precise.
         """
-        return self._detect(images, 0)
+        return self._scaled(images, 0)
 
     def _resolve_duplicates(self, imgs, heat, xy, logit, vis_coarse):
         """Two fingers on one tip: move the one with another tip to go to, or report neither (in place).

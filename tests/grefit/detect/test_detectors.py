@@ -201,3 +201,22 @@ def test_llm_level0_answers_in_the_pixels_of_a_larger_view(rendered, monkeypatch
     small_xy, big_xy = det.detect(img).xy, det.detect(big).xy
     # pixel centres: x_big = 2 x_small + 0.5
     np.testing.assert_allclose(big_xy, 2.0 * small_xy + 0.5, atol=1e-6)
+
+
+def test_cnn_detects_views_of_another_size_at_the_trained_scale(cnn, rendered):
+    """A 1280x960 view of the same scene (each pixel repeated 2x2) is detected at the scale the nets learnt:
+    the same tips, in its pixels.  At its own scale (a hand twice the trained size) tips were 13-85 px off."""
+    imgs = np.stack([im for im, _ in rendered])
+    big = np.repeat(np.repeat(imgs, 2, axis=1), 2, axis=2)
+    small, large = cnn.detect(imgs), cnn.detect(big)
+    np.testing.assert_allclose(large.xy, 2.0 * small.xy + 0.5, atol=1e-4)  # pixel centres: x_big = 2 x + 0.5
+    np.testing.assert_allclose(large.confidence, small.confidence, atol=1e-5)
+    assert np.array_equal(large.hand, small.hand)
+    for j, (_, label) in enumerate(rendered):  # against the truth in the big view's pixels
+        vis = label["visible"]
+        err = np.linalg.norm(large.xy[j] - (2.0 * label["pixels_left"] + 0.5), axis=1)[vis]
+        assert np.median(err) < 4.0, err
+    # a half-size view: the hand was not found at all before; quick detections scale alike
+    half = imgs[:, ::2, ::2]
+    assert cnn.detect(half).hand.all()
+    np.testing.assert_allclose(cnn.detect_right(big).xy, 2.0 * cnn.detect_right(imgs).xy + 0.5, atol=1e-4)
