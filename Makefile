@@ -38,13 +38,14 @@ test: venv
 demo: venv
 	$(VENV)/bin/grefit demo
 
+# the figures are committed: --force replaces them (the scripts keep existing files without it)
 figures: venv
-	$(VPY) tools/render_stereo_figure.py
-	$(VPY) tools/make_reconstruction_figure.py
-	$(VPY) tools/detection_figure.py
-	$(VPY) tools/pipeline_error_figure.py
-	$(VPY) tools/arm_figures.py
-	$(VPY) tools/finger_figures.py
+	$(VPY) tools/render_stereo_figure.py --force
+	$(VPY) tools/make_reconstruction_figure.py --force
+	$(VPY) tools/detection_figure.py --force
+	$(VPY) tools/pipeline_error_figure.py --force
+	$(VPY) tools/arm_figures.py --force
+	$(VPY) tools/finger_figures.py --force
 
 bench: venv
 	$(VPY) tools/bench_psom.py

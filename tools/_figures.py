@@ -1,19 +1,45 @@
-"""What the README's figure scripts share: their arguments, matplotlib off-screen, the atomic write."""
+"""What the README's figure scripts share: their arguments, the refusal to overwrite, matplotlib off-screen, the atomic write."""
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
+
+
+def add_force(ap, what="existing outputs"):
+    """The ``--force`` flag: without it a script keeps what is already there."""
+    ap.add_argument("--force", action="store_true", help=f"overwrite {what}")
+
+
+def refuse_existing(prog, paths, force):
+    """Exit with status 2 and a one-line message if one of ``paths`` exists and ``force`` is not set.
+
+    Called before the work, so that a long run never ends in a refusal.
+    """
+    if force:
+        return
+    for path in map(os.fspath, paths):
+        if os.path.exists(path):
+            print(f"{prog}: error: {os.path.normpath(path)} exists (use --force to overwrite)", file=sys.stderr)
+            sys.exit(2)
 
 
 def parse_args(argv, description, n, n_help, seed, out, min_n=1):
-    """``--n``, ``--seed`` and ``--out`` with these defaults; ``--n`` below ``min_n`` is a usage error."""
+    """``--n``, ``--seed``, ``--out`` with these defaults and ``--force``.
+
+    ``--n`` below ``min_n`` is a usage error, and so is an existing ``--out``
+    without ``--force``.
+    """
     ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--n", type=int, default=n, help=n_help)
     ap.add_argument("--seed", type=int, default=seed)
     ap.add_argument("--out", default=str(out))
+    add_force(ap, "an existing --out file")
     args = ap.parse_args(argv)
     if args.n < min_n:
         ap.error(f"--n must be at least {min_n}")
+    refuse_existing(ap.prog, [args.out], args.force)
     return args
 
 
@@ -33,3 +59,19 @@ def save(fig, path, dpi=110):
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi)
+
+
+def save_image(rgb, path):
+    """Write an RGB uint8 image to ``path`` (PNG by its suffix) atomically; SystemExit if OpenCV cannot."""
+    import cv2
+
+    from psom._io import atomic_path
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with atomic_path(path) as tmp:
+        try:
+            ok = cv2.imwrite(tmp, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        except cv2.error:  # no writer for the suffix
+            ok = False
+        if not ok:
+            raise SystemExit(f"could not write {path} (OpenCV writes the format its suffix names: .png, .jpg, ...)")

@@ -1,12 +1,13 @@
 """The arm's stroboscopic figures (the paper's Fig. 10) and results table for docs/arm.md.
 
-    .venv/bin/python tools/arm_figures.py [--out docs] [--points 120]
+    .venv/bin/python tools/arm_figures.py [--out docs] [--points 120] [--force]
 
 Runs every mode and schedule once on the ellipse (about 15-30 s on 2 cores),
 writes docs/arm_fixed.png (lazy + the four goals with fixed weights),
 docs/arm_decay.png (lazy + the four goals with decaying weights) and
 docs/arm_baseline.png (the damped-least-squares null-space baseline), and
-prints the Markdown table of docs/arm.md.
+prints the Markdown table of docs/arm.md.  Existing figures are kept unless
+--force; each is written atomically.
 """
 
 from __future__ import annotations
@@ -19,6 +20,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 from psom.robots import arm  # noqa: E402
 from psom.robots.arm_plot import panels_figure  # noqa: E402
+from tools._figures import add_force, refuse_existing  # noqa: E402
+
+FIGURES = ("arm_fixed.png", "arm_decay.png", "arm_baseline.png")
 
 
 def _title(row):
@@ -63,15 +67,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "docs"))
     ap.add_argument("--points", type=int, default=120)
+    add_force(ap, "existing figures in --out")
     args = ap.parse_args(argv)
+    refuse_existing(ap.prog, [os.path.join(args.out, name) for name in FIGURES], args.force)
+    os.makedirs(args.out, exist_ok=True)
     report, tracks, path = arm.experiment(n_points=args.points)
     rows = {(r["mode"], r["schedule"]): r for r in report["modes"] + report["baseline"]}
     goals = ("angle", "coupled", "flat", "top")
-    sets = {
-        "arm_fixed.png": [("lazy", "none")] + [(m, "fixed") for m in goals],
-        "arm_decay.png": [("lazy", "none")] + [(m, "decay") for m in goals],
-        "arm_baseline.png": [(m, "null-space") for m in arm.MODES],
-    }
+    sets = dict(zip(FIGURES, ([("lazy", "none")] + [(m, "fixed") for m in goals],
+                              [("lazy", "none")] + [(m, "decay") for m in goals],
+                              [(m, "null-space") for m in arm.MODES])))
     for name, keys in sets.items():
         fname = os.path.join(args.out, name)
         panels_figure([(_title(rows[k]), tracks[k].theta) for k in keys], path, fname, ncols=len(keys),

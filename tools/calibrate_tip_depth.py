@@ -12,7 +12,7 @@ visible in both views (``grefit.stereo.TipStereo``), and fits ``k`` by
 iteratively reweighted least squares (Huber).  The PSOMs then embed the point
 stereo observes (``grefit.posture``), so the bias does not reach the angles.
 
-    .venv/bin/python tools/calibrate_tip_depth.py [--n 300] [--seed 7] [--half 5] [--write]
+    .venv/bin/python tools/calibrate_tip_depth.py [--n 300] [--seed 7] [--half 5] [--write [--force]]
 """
 
 from __future__ import annotations
@@ -79,7 +79,13 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=7, help="seed (default 7; evaluate uses others)")
     ap.add_argument("--half", type=int, default=5, help="template half size of TipStereo (default 5)")
     ap.add_argument("--write", action="store_true", help="write data/stereo_calibration.json")
+    ap.add_argument("--force", action="store_true", help="with --write: replace an existing data/stereo_calibration.json")
     args = ap.parse_args(argv)
+    path = ROOT / "data" / "stereo_calibration.json"
+    if args.write:  # before the measurement: a refusal costs nothing
+        from tools._figures import refuse_existing
+
+        refuse_existing(ap.prog, [path], args.force)
     options = {"half": args.half}
     x, y, (n_used, n_vis) = measure(args.n, args.seed, options)
     k = fit_huber(x, y)
@@ -99,7 +105,6 @@ def main(argv=None):
     }
     print(json.dumps(doc, indent=2))
     if args.write:
-        path = ROOT / "data" / "stereo_calibration.json"
         from grefit.rig import atomic_write
 
         text = json.dumps(doc, indent=2) + "\n"

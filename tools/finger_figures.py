@@ -1,6 +1,6 @@
 """Make the finger demo's figures and result tables in docs/ with one command.
 
-    .venv/bin/python tools/finger_figures.py [--out docs] [--from-json docs/finger_compare.json] [--max-n 10]
+    .venv/bin/python tools/finger_figures.py [--out docs] [--from-json docs/finger_compare.json] [--max-n 10] [--force]
 
 Writes
   finger_fig7ab.png      the 3x3x3 training set in theta and in r with lattice lines (paper Fig. 7a-b)
@@ -9,6 +9,7 @@ Writes
   finger_fig83_grid.png  the same on the joint-grid set
   finger_compare.json    the `psom finger --compare --json` table the figures and tables come from
 and refreshes the generated tables in finger.md (between the finger-tables markers).
+Existing figures and JSON are kept unless --force; every file is written atomically.
 
 The comparison trains 3 MLPs x 3 seeds for every n: several minutes on two
 cores.  --from-json reuses a saved table instead.
@@ -24,10 +25,15 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from psom._io import atomic_path  # noqa: E402
 from psom.robots import finger as F  # noqa: E402
 from psom.robots import finger_eval as E  # noqa: E402
 from psom.robots.finger_cli import summarise  # noqa: E402
 from psom.robots.finger_plots import plot_backtransform, plot_error_vs_knots, plot_training_set  # noqa: E402
+from tools._figures import add_force, refuse_existing  # noqa: E402
+
+FIGURES = ("finger_fig7ab.png", "finger_fig7cde.png", "finger_fig83.png", "finger_fig83_grid.png")
+TABLE = "finger_compare.json"
 
 START, END = "<!-- finger-tables:start -->", "<!-- finger-tables:end -->"
 
@@ -130,7 +136,7 @@ def refresh_markdown(path, text):
         return False
     head, rest = doc.split(START, 1)
     _, tail = rest.split(END, 1)
-    with open(path, "w", encoding="utf-8") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
         f.write(head + START + "\n" + text + END + tail)
     return True
 
@@ -153,14 +159,17 @@ def main(argv=None):
     ap.add_argument("--from-json", default=None, help="reuse a saved `psom finger --compare --json` table")
     ap.add_argument("--max-n", type=int, default=10)
     ap.add_argument("--mlp-iter", type=int, default=5000)
+    add_force(ap, f"existing figures and {TABLE} in --out")
     args = ap.parse_args(argv)
+    outputs = list(FIGURES) + ([] if args.from_json else [TABLE])
+    refuse_existing(ap.prog, [os.path.join(args.out, name) for name in outputs], args.force)
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()
 
     axes, W = F.training_set(3, "equidistant")
-    plot_training_set(W, os.path.join(args.out, "finger_fig7ab.png"))
+    plot_training_set(W, os.path.join(args.out, FIGURES[0]))
     row, theta, pistons = E.evaluate_psom(3, "equidistant", None, "grid", with_multiway=False, return_outputs=True)
-    plot_backtransform(theta, pistons, F.tip(theta), os.path.join(args.out, "finger_fig7cde.png"),
+    plot_backtransform(theta, pistons, F.tip(theta), os.path.join(args.out, FIGURES[1]),
                        grid_shape=(10, 10, 10), r_target=F.tip(E.test_joints("grid")),
                        title=f"10×10×10 grid set back-transformed by the 3×3×3 PSOM: mean error {row['mean_error_mm']:.2f} mm")
     print(f"Fig. 7a-e written ({time.perf_counter() - t0:.1f} s)")
@@ -172,11 +181,11 @@ def main(argv=None):
     else:
         rows = E.compare(args.max_n, progress=lambda msg: print(msg, flush=True), mlp_iter=args.mlp_iter)
         data = {"rows": rows, "summary": summarise(rows), "seconds": time.perf_counter() - t0, "commit": _commit()}
-        with open(os.path.join(args.out, "finger_compare.json"), "w", encoding="utf-8") as f:
+        with atomic_path(os.path.join(args.out, TABLE)) as tmp, open(tmp, "w", encoding="utf-8") as f:
             json.dump(data, f, indent=0)
     summary = summarise(rows)
-    plot_error_vs_knots(rows, os.path.join(args.out, "finger_fig83.png"), "random", paper=E.PAPER)
-    plot_error_vs_knots(rows, os.path.join(args.out, "finger_fig83_grid.png"), "grid", paper=E.PAPER)
+    plot_error_vs_knots(rows, os.path.join(args.out, FIGURES[2]), "random", paper=E.PAPER)
+    plot_error_vs_knots(rows, os.path.join(args.out, FIGURES[3]), "grid", paper=E.PAPER)
     cases = []
     for n, nodes in ((3, "equidistant"), (5, "chebyshev")):
         mw = E.evaluate_psom(n, nodes, None, "grid")["multiway"]

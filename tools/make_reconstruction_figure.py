@@ -7,7 +7,9 @@ its last angles).  Top row: the left camera image with the detected
 fingertips marked (green: measured, red: not found / hidden, the digit
 held); bottom row: the hand model rendered at the recovered angles.
 
-    .venv/bin/python tools/make_reconstruction_figure.py [--detector cnn|llm|oracle] [--out docs/reconstruction.png]
+    .venv/bin/python tools/make_reconstruction_figure.py [--detector cnn|llm|oracle] [--out docs/reconstruction.png] [--force]
+
+An existing --out file is kept unless --force; the figure is written atomically.
 """
 
 from __future__ import annotations
@@ -31,7 +33,11 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "docs" / "reconstruction.png"))
     ap.add_argument("--cell", type=int, default=240, help="width of one image in the figure (px)")
     ap.add_argument("--seed", type=int, default=5)
+    from tools._figures import add_force, refuse_existing, save_image
+
+    add_force(ap, "an existing --out file")
     args = ap.parse_args(argv)
+    refuse_existing(ap.prog, [args.out], args.force)
 
     from grefit.detect.common import Detections
     from grefit.evaluation import render_pairs
@@ -84,8 +90,7 @@ def main(argv=None):
     cv2.putText(fig, "reconstruction (20 joint angles)", (6, top[0].shape[0] + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                 (255, 255, 255), 1, cv2.LINE_AA)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out), cv2.cvtColor(fig, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    save_image(fig, out)
     gt = np.stack([l["fingertips_cam"] for l in labels])
     err = 1000.0 * np.linalg.norm(np.stack(tips) - gt, axis=2)
     print(f"wrote {out} ({out.stat().st_size // 1024} KiB); fingertip errors (mm) per posture (* not found):")

@@ -4,7 +4,9 @@ Left and right views of the default rig side by side, the hand in a pinch-like
 posture slightly turned out of the fronto-parallel pose; each fingertip label
 is marked (green circle: visible in that view, red cross: covered).
 
-Usage: python tools/render_stereo_figure.py [--out docs/stereo_pair.png] [--gesture NAME]
+Usage: python tools/render_stereo_figure.py [--out docs/stereo_pair.png] [--gesture NAME] [--force]
+
+An existing --out file is kept unless --force; the figure is written atomically.
 """
 
 from __future__ import annotations
@@ -16,11 +18,12 @@ import sys
 import cv2
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from grefit.render import Renderer, RenderStyle  # noqa: E402
 from grefit.rig import PalmPose, default_palm_pose, default_rig  # noqa: E402
 from grefit.synth import GESTURES, render_stereo  # noqa: E402
+from tools._figures import add_force, refuse_existing, save_image  # noqa: E402
 
 
 def annotate(img, pixels, visible):
@@ -40,7 +43,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs", "stereo_pair.png"))
     ap.add_argument("--gesture", default="point", choices=sorted(GESTURES))
+    add_force(ap, "an existing --out file")
     args = ap.parse_args(argv)
+    refuse_existing(ap.prog, [args.out], args.force)
     rig, base = default_rig(), default_palm_pose()
     turn = cv2.Rodrigues(np.radians([12.0, -20.0, 0.0]))[0]  # about the hand's x and y axes
     palm = PalmPose(base.R @ turn, base.t + [0.0, 0.0, -0.02])
@@ -51,9 +56,7 @@ def main(argv=None):
         np.full((rig.height, 8, 3), 255, np.uint8),
         annotate(right, label["pixels_right"], label["visible_right"]),
     ])
-    ok = cv2.imwrite(args.out, cv2.cvtColor(pair, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
-    if not ok:
-        raise SystemExit(f"could not write {args.out}")
+    save_image(pair, args.out)
     print(f"wrote {os.path.normpath(args.out)} ({os.path.getsize(args.out) // 1024} KB)")
     return 0
 

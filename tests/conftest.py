@@ -1,11 +1,11 @@
-"""Shared fixtures of the grefit tests."""
+"""Shared fixtures of the tests (tests/grefit, tests/psom, tests/tools)."""
 
 import importlib.util
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture

@@ -1,0 +1,62 @@
+"""The figure and calibration scripts of tools/ keep existing outputs unless --force, and write atomically."""
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# (tool, its arguments with OUT for the folder, the output that already exists there)
+REFUSING = [
+    ("render_stereo_figure", ["--out", "OUT/pair.png"], "pair.png"),
+    ("make_reconstruction_figure", ["--detector", "oracle", "--out", "OUT/rec.png"], "rec.png"),
+    ("detection_figure", ["--n", "10", "--out", "OUT/det.png"], "det.png"),
+    ("pipeline_error_figure", ["--n", "3", "--out", "OUT/err.png"], "err.png"),
+    ("arm_figures", ["--out", "OUT", "--points", "8"], "arm_decay.png"),
+    ("finger_figures", ["--out", "OUT", "--max-n", "3", "--mlp-iter", "1"], "finger_compare.json"),
+    ("finger_figures", ["--out", "OUT", "--from-json", "OUT/finger_compare.json"], "finger_fig83.png"),
+]
+
+
+@pytest.mark.parametrize("tool, argv, existing", REFUSING)
+def test_existing_output_is_kept_without_force(tmp_path, capsys, load_tool, tool, argv, existing):
+    (tmp_path / existing).write_bytes(b"mine")
+    argv = [a.replace("OUT", str(tmp_path)) for a in argv]
+    with pytest.raises(SystemExit) as e:  # refused before the work
+        load_tool(tool).main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{existing} exists (use --force to overwrite)" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == [existing]
+    assert (tmp_path / existing).read_bytes() == b"mine"
+
+
+def test_calibration_is_kept_without_force(capsys, load_tool):
+    path = ROOT / "data" / "stereo_calibration.json"
+    before = path.read_bytes()
+    with pytest.raises(SystemExit) as e:
+        load_tool("calibrate_tip_depth").main(["--n", "2", "--write"])
+    assert e.value.code == 2
+    assert "stereo_calibration.json exists (use --force to overwrite)" in capsys.readouterr().err
+    assert path.read_bytes() == before
+
+
+def test_force_replaces_the_figure_atomically(tmp_path, load_tool):
+    out = tmp_path / "pair.png"
+    out.write_bytes(b"mine")
+    assert load_tool("render_stereo_figure").main(["--out", str(out), "--force"]) == 0
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape == (480, 2 * 640 + 8, 3)
+    assert [p.name for p in tmp_path.iterdir()] == ["pair.png"]  # no temporary left beside it
+
+
+def test_failed_write_keeps_the_old_figure(tmp_path, load_tool):
+    figures = load_tool("_figures")
+    out = tmp_path / "pair.nosuchformat"
+    out.write_bytes(b"mine")
+    with pytest.raises(SystemExit, match="could not write"):
+        figures.save_image(np.zeros((4, 4, 3), np.uint8), out)
+    assert out.read_bytes() == b"mine" and [p.name for p in tmp_path.iterdir()] == [out.name]
