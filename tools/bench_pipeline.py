@@ -1,7 +1,9 @@
 """Throughput of ``grefit process`` on a 640x480 stereo clip, per stage.
 
 Synthesises a clip with the default rig (``grefit synth``; cached in
-``out/bench_clip`` unless ``--fresh``), then measures
+``out/bench_clip`` unless ``--fresh``; a ``--clip`` folder of yours is timed
+if it holds ``--frames`` frames of ``--seed`` and written over only with
+``--fresh``), then measures
 
 * decode : both videos decoded and converted to RGB, nothing else;
 * process: decode (in its thread) + detect + stereo + PSOM, as ``grefit
@@ -41,14 +43,31 @@ from grefit.cli import bounded_omp_spin  # noqa: E402  (torch's OpenMP spin limi
 bounded_omp_spin()
 
 
-def make_clip(folder, frames, seed, fresh):
+def make_clip(folder, frames, seed, fresh, own=True):
+    """The clip to time: reused if ``folder`` holds one of ``frames`` frames and ``seed``, else synthesised there.
+
+    ``own``: ``folder`` is the tool's cache (``out/bench_clip``), which it
+    replaces freely.  Any other folder that already holds files is replaced
+    only with ``fresh``: a ``--clip`` of the user's is never written over.
+    """
     from grefit.commands import synth as synth_cmd
 
     folder = Path(folder)
     doc = folder / "labels.json"
-    if not fresh and doc.exists():
-        if json.loads(doc.read_text()).get("n_frames") == frames:
+    held = None
+    if doc.exists():
+        try:
+            held = json.loads(doc.read_text())
+        except (OSError, ValueError):
+            held = {}
+        held = held if isinstance(held, dict) else {}
+        if not fresh and held.get("n_frames") == frames and held.get("seed") == seed:
             return folder
+    if not (own or fresh) and folder.is_dir() and any(folder.iterdir()):
+        what = (f"a clip of {held.get('n_frames')} frames, seed {held.get('seed')}" if held else "other files")
+        print(f"bench_pipeline.py: error: --clip {folder} holds {what}, not {frames} frames of seed {seed}: "
+              f"pass --frames and --seed to match it, or --fresh to synthesise over it", file=sys.stderr)
+        sys.exit(2)
     synth_cmd.run(argparse.Namespace(out_dir=str(folder), frames=frames, seed=seed, rig=None, postures=None, fps=30.0,
                                      palm=None, background="plain", noise=0.0, blur=0.0, force=True))
     return folder
@@ -127,11 +146,18 @@ def main(argv=None):
     ap.add_argument("--refine", type=int, default=0, help="analysis-by-synthesis rounds (default 0)")
     ap.add_argument("--no-right-check", action="store_true", help="--stereo template without the right-view check")
     ap.add_argument("--stereo", choices=("tips", "fused", "template"), default="tips", help="disparity source (default tips)")
-    ap.add_argument("--clip", default=str(ROOT / "out" / "bench_clip"))
-    ap.add_argument("--fresh", action="store_true", help="synthesise the clip anew")
+    ap.add_argument("--clip", default=None,
+                    help="folder of the clip (default out/bench_clip, the tool's cache; a folder of yours is used "
+                         "if it holds --frames frames of --seed, and written over only with --fresh)")
+    ap.add_argument("--fresh", action="store_true", help="synthesise the clip anew (over the --clip folder's clip)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    folder = make_clip(args.clip, args.frames, args.seed, args.fresh)
+    for name, low in (("frames", 1), ("batch", 1), ("render_frames", 0), ("refine", 0)):
+        if getattr(args, name) < low:
+            ap.error(f"--{name.replace('_', '-')} must be at least {low}, got {getattr(args, name)}")
+    cache = ROOT / "out" / "bench_clip"
+    clip = Path(args.clip) if args.clip else cache
+    folder = make_clip(clip, args.frames, args.seed, args.fresh, own=clip.resolve() == cache.resolve())
     r = bench(Path(folder), args.detector, args.batch, args.render_frames, args.refine, not args.no_right_check,
               args.stereo)
     if args.json:

@@ -60,3 +60,39 @@ def test_failed_write_keeps_the_old_figure(tmp_path, load_tool):
     with pytest.raises(SystemExit, match="could not write"):
         figures.save_image(np.zeros((4, 4, 3), np.uint8), out)
     assert out.read_bytes() == b"mine" and [p.name for p in tmp_path.iterdir()] == [out.name]
+
+
+def _fake_clip(folder, n_frames, seed):
+    folder.mkdir()
+    (folder / "labels.json").write_text(json.dumps({"n_frames": n_frames, "seed": seed}))
+    (folder / "left.mp4").write_bytes(b"mine")
+
+
+def test_bench_pipeline_never_writes_over_a_users_clip(tmp_path, capsys, load_tool):
+    bench = load_tool("bench_pipeline")
+    clip = tmp_path / "clip"
+    _fake_clip(clip, 60, 1)
+    with pytest.raises(SystemExit) as e:  # the default 300 frames of seed 3 would have been synthesised over it
+        bench.make_clip(clip, 300, 3, fresh=False, own=False)
+    assert e.value.code == 2
+    assert "holds a clip of 60 frames, seed 1" in capsys.readouterr().err
+    assert (clip / "left.mp4").read_bytes() == b"mine"
+    assert bench.make_clip(clip, 60, 1, fresh=False, own=False) == clip  # the clip asked for: used as it is
+    assert (clip / "left.mp4").read_bytes() == b"mine"
+
+
+def test_bench_pipeline_cached_clip_of_another_seed_is_not_reused(tmp_path, load_tool):
+    bench = load_tool("bench_pipeline")
+    clip = tmp_path / "cache"
+    _fake_clip(clip, 4, 1)
+    assert bench.make_clip(clip, 4, 2, fresh=False, own=True) == clip  # the tool's cache: synthesised anew
+    labels = json.loads((clip / "labels.json").read_text())
+    assert labels["n_frames"] == 4 and labels["seed"] == 2
+    assert (clip / "left.mp4").read_bytes() != b"mine"
+
+
+@pytest.mark.parametrize("argv", [["--batch", "0"], ["--frames", "0"], ["--refine", "-1"]])
+def test_bench_pipeline_bad_sizes_are_usage_errors(capsys, load_tool, argv):
+    with pytest.raises(SystemExit) as e:
+        load_tool("bench_pipeline").main(argv)
+    assert e.value.code == 2 and "must be at least" in capsys.readouterr().err
