@@ -12,6 +12,20 @@ def add_force(ap, what="existing outputs"):
     ap.add_argument("--force", action="store_true", help=f"overwrite {what}")
 
 
+def require_range(ap, args, **bounds):
+    """A usage error (exit status 2) for an integer option outside its ``(low, high)`` bounds (``high`` None: open).
+
+    ``require_range(ap, args, n=(1, None))`` checks ``--n``; a size of 0 would
+    otherwise end in a traceback, or in an empty table that looks like a result.
+    """
+    for name, (low, high) in bounds.items():
+        value = getattr(args, name)
+        if value < low or (high is not None and value > high):
+            flag = "--" + name.replace("_", "-")
+            ap.error(f"{flag} must be at least {low}, got {value}" if high is None
+                     else f"{flag} must lie in {low}..{high}, got {value}")
+
+
 def refuse_existing(prog, paths, force):
     """Exit with status 2 and a one-line message if one of ``paths`` exists and ``force`` is not set.
 
@@ -37,8 +51,7 @@ def parse_args(argv, description, n, n_help, seed, out, min_n=1):
     ap.add_argument("--out", default=str(out))
     add_force(ap, "an existing --out file")
     args = ap.parse_args(argv)
-    if args.n < min_n:
-        ap.error(f"--n must be at least {min_n}")
+    require_range(ap, args, n=(min_n, None))
     refuse_existing(ap.prog, [args.out], args.force)
     return args
 

@@ -152,9 +152,9 @@ def main(argv=None):
     ap.add_argument("--fresh", action="store_true", help="synthesise the clip anew (over the --clip folder's clip)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    for name, low in (("frames", 1), ("batch", 1), ("render_frames", 0), ("refine", 0)):
-        if getattr(args, name) < low:
-            ap.error(f"--{name.replace('_', '-')} must be at least {low}, got {getattr(args, name)}")
+    from tools._figures import require_range
+
+    require_range(ap, args, frames=(1, None), batch=(1, None), render_frames=(0, None), refine=(0, None))
     cache = ROOT / "out" / "bench_clip"
     clip = Path(args.clip) if args.clip else cache
     folder = make_clip(clip, args.frames, args.seed, args.fresh, own=clip.resolve() == cache.resolve())

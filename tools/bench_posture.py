@@ -63,6 +63,9 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    from tools._figures import require_range
+
+    require_range(ap, args, n=(1, None), batch=(1, None))
     rows = run(args.n, args.seed, args.batch)
     if args.json:
         print(json.dumps(rows, indent=2))

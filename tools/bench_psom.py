@@ -89,6 +89,9 @@ def main(argv=None):
     ap.add_argument("--baseline-queries", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    from tools._figures import require_range
+
+    require_range(ap, args, queries=(1, None), baseline_queries=(1, None))
     rng = np.random.default_rng(args.seed)
     out = {"cores": os.cpu_count()}
     for key, case in (("finger_7d", finger_case), ("arm_10d", arm_case)):

@@ -32,6 +32,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--style", choices=("plain", "noise", "clutter"), default="plain")
     args = ap.parse_args(argv)
+    from tools._figures import require_range
+
+    require_range(ap, args, views=(1, None))
     rig, palm = default_rig(), default_palm_pose()
     t0 = time.perf_counter()
     ctx = gl_context()

@@ -81,10 +81,11 @@ def main(argv=None):
     ap.add_argument("--write", action="store_true", help="write data/stereo_calibration.json")
     ap.add_argument("--force", action="store_true", help="with --write: replace an existing data/stereo_calibration.json")
     args = ap.parse_args(argv)
+    from tools._figures import refuse_existing, require_range
+
+    require_range(ap, args, n=(1, None), half=(2, None))  # TipStereo's smallest template
     path = ROOT / "data" / "stereo_calibration.json"
     if args.write:  # before the measurement: a refusal costs nothing
-        from tools._figures import refuse_existing
-
         refuse_existing(ap.prog, [path], args.force)
     options = {"half": args.half}
     x, y, (n_used, n_vis) = measure(args.n, args.seed, options)

@@ -28,9 +28,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from psom._io import atomic_path  # noqa: E402
 from psom.robots import finger as F  # noqa: E402
 from psom.robots import finger_eval as E  # noqa: E402
-from psom.robots.finger_cli import summarise  # noqa: E402
+from psom.robots.finger_cli import MAX_N_RANGE, summarise  # noqa: E402
 from psom.robots.finger_plots import plot_backtransform, plot_error_vs_knots, plot_training_set  # noqa: E402
-from tools._figures import add_force, refuse_existing  # noqa: E402
+from tools._figures import add_force, refuse_existing, require_range  # noqa: E402
 
 FIGURES = ("finger_fig7ab.png", "finger_fig7cde.png", "finger_fig83.png", "finger_fig83_grid.png")
 TABLE = "finger_compare.json"
@@ -161,6 +161,7 @@ def main(argv=None):
     ap.add_argument("--mlp-iter", type=int, default=5000)
     add_force(ap, f"existing figures and {TABLE} in --out")
     args = ap.parse_args(argv)
+    require_range(ap, args, max_n=MAX_N_RANGE, mlp_iter=(1, None))  # as psom finger --compare
     outputs = list(FIGURES) + ([] if args.from_json else [TABLE])
     refuse_existing(ap.prog, [os.path.join(args.out, name) for name in outputs], args.force)
     os.makedirs(args.out, exist_ok=True)

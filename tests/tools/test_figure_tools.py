@@ -96,3 +96,19 @@ def test_bench_pipeline_bad_sizes_are_usage_errors(capsys, load_tool, argv):
     with pytest.raises(SystemExit) as e:
         load_tool("bench_pipeline").main(argv)
     assert e.value.code == 2 and "must be at least" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("tool, argv", [
+    ("bench_posture", ["--n", "0"]), ("bench_posture", ["--batch", "0"]), ("bench_render", ["--views", "0"]),
+    ("bench_psom", ["--queries", "0"]), ("bench_psom", ["--baseline-queries", "0"]),
+    ("calibrate_tip_depth", ["--n", "0"]), ("calibrate_tip_depth", ["--half", "1"]),
+    ("make_reconstruction_figure", ["--cell", "0"]), ("arm_figures", ["--points", "3"]),
+    ("finger_figures", ["--max-n", "2"]),  # it used to write empty tables and figures
+    ("finger_figures", ["--mlp-iter", "0"]), ("pipeline_error_figure", ["--n", "0"]),
+])
+def test_sizes_out_of_range_are_usage_errors(tmp_path, capsys, load_tool, tool, argv):
+    with pytest.raises(SystemExit) as e:  # not a traceback, nor a run on nothing
+        load_tool(tool).main(argv + ["--out", str(tmp_path / "x")] if "figure" in tool else argv)
+    assert e.value.code == 2
+    assert f"error: {argv[0]} must " in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
