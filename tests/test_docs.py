@@ -1,0 +1,64 @@
+"""README.md as a new user meets it: its sections are the docs/*.md they are copied from, and the tools it names exist."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def _doc(name):
+    return (ROOT / "docs" / name).read_text(encoding="utf-8")
+
+
+def _section(start, end=None):
+    i = README.index(start)
+    return README[i:README.index(end, i) if end else len(README)]
+
+
+def _from_root(text):
+    """docs/*.md link their images beside them; the README links them under docs/."""
+    return re.sub(r"\]\(([^/)]+\.png)\)", r"](docs/\1)", text)
+
+
+@pytest.mark.parametrize("start, end, source", [
+    ("## psom: the library", "## The hydraulic robot finger", lambda: _doc("psom.md")),
+    ("## The hydraulic robot finger", "## One network, five ways", lambda: _doc("finger.md").split("\n", 1)[1]),
+    ("## One network, five ways", "## GREFIT: the synthetic", lambda: _from_root(_doc("arm.md"))),
+    ("## Fingertip detection (stage 1)", None, lambda: _from_root(_doc("detection.md") + "\n" + _doc("pipeline.md"))),
+])
+def test_readme_section_is_its_doc(start, end, source):
+    assert _section(start, end).rstrip() == source().rstrip()
+
+
+def test_every_tool_named_exists():
+    texts = [README, (ROOT / "Makefile").read_text()] + [p.read_text(encoding="utf-8") for p in (ROOT / "docs").glob("*.md")]
+    named = {m for t in texts for m in re.findall(r"tools/(\w+\.py)", t)}
+    assert named and not sorted(n for n in named if not (ROOT / "tools" / n).exists())
+
+
+def test_every_linked_image_exists():
+    links = re.findall(r"\]\((docs/[^)]+\.png)\)", README)
+    assert links and not [p for p in links if not (ROOT / p).exists()]
+
+
+def test_make_figures_replaces_the_committed_figures():
+    """The figure scripts keep existing files without --force: make figures must pass it to each."""
+    make = (ROOT / "Makefile").read_text()
+    recipe = make.split("\nfigures:", 1)[1].split("\n\n", 1)[0]
+    calls = re.findall(r"tools/(\w+)\.py(.*)", recipe)
+    assert len(calls) >= 6 and all("--force" in rest for _, rest in calls), calls
+
+
+def test_ci_runs_make_test():
+    lines = [l.strip() for l in (ROOT / ".ci" / "run").read_text().splitlines() if l.strip() and not l.startswith("#")]
+    assert "make test" in lines
+
+
+@pytest.mark.parametrize("tool", sorted(p.stem for p in (ROOT / "tools").glob("*.py") if not p.stem.startswith("_")))
+def test_tool_help(tool, capsys, load_tool):
+    with pytest.raises(SystemExit) as e:
+        load_tool(tool).main(["--help"])
+    assert e.value.code == 0 and capsys.readouterr().out.startswith("usage:")
