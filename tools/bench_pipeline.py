@@ -27,6 +27,7 @@ right-view check's quick passes on the right images (unless
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -68,8 +69,9 @@ def make_clip(folder, frames, seed, fresh, own=True):
         print(f"bench_pipeline.py: error: --clip {folder} holds {what}, not {frames} frames of seed {seed}: "
               f"pass --frames and --seed to match it, or --fresh to synthesise over it", file=sys.stderr)
         sys.exit(2)
-    synth_cmd.run(argparse.Namespace(out_dir=str(folder), frames=frames, seed=seed, rig=None, postures=None, fps=30.0,
-                                     palm=None, background="plain", noise=0.0, blur=0.0, force=True))
+    with contextlib.redirect_stdout(sys.stderr):  # synth's "wrote ..." line: stdout holds only the table or --json
+        synth_cmd.run(argparse.Namespace(out_dir=str(folder), frames=frames, seed=seed, rig=None, postures=None,
+                                         fps=30.0, palm=None, background="plain", noise=0.0, blur=0.0, force=True))
     return folder
 
 

@@ -112,3 +112,12 @@ def test_sizes_out_of_range_are_usage_errors(tmp_path, capsys, load_tool, tool, 
     assert e.value.code == 2
     assert f"error: {argv[0]} must " in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_bench_pipeline_json_is_the_only_stdout(tmp_path, capsys, load_tool):
+    """Synthesising the clip on the first run used to print synth's line before the JSON."""
+    clip = tmp_path / "clip"
+    assert load_tool("bench_pipeline").main(["--frames", "2", "--batch", "2", "--render-frames", "0", "--detector",
+                                             "labels", "--clip", str(clip), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["frames"] == 2 and report["detector"] == "labels"
