@@ -3,7 +3,7 @@
 The same algorithm as :func:`psom._search.levenberg_marquardt` plus the
 discrete start and the restarts of :meth:`psom.PSOM.complete`, written per
 query and run in parallel over the batch.  The numpy engine stays the
-reference (``PSOM.engine = "numpy"``); the tests hold the two together.
+reference (``net.engine = "numpy"``); the tests hold the two together.
 
 Per query and iteration the manifold and its Jacobian are contracted axis by
 axis (last axis first), as :func:`psom._basis.contract_grid` does, so the cost

@@ -244,9 +244,27 @@ class PSOM:
     #: queries per block of the numpy search: keeps a block's temporaries in cache
     chunk = 2048
 
-    #: "numba": the compiled, parallel search (:mod:`psom._kernel`); "numpy":
-    #: the vectorised reference implementation.  Both give the same results.
-    engine = "numba"
+    #: the search engines this class offers (see :attr:`engine`)
+    engines = ("numba", "numpy")
+    _engine = "numba"
+
+    @property
+    def engine(self):
+        """The search engine, one of :attr:`engines`.
+
+        "numba": the compiled, parallel search (:mod:`psom._kernel`); "numpy":
+        the vectorised reference implementation.  Both give the same results.
+        Setting another name is a ValueError (it used to run the numpy search
+        silently, and "numba" on a LocalPSOM searched the whole grid).
+        """
+        return self._engine
+
+    @engine.setter
+    def engine(self, value):
+        if not isinstance(value, str) or value not in self.engines:
+            raise ValueError(f"engine must be one of {', '.join(map(repr, self.engines))} for a "
+                             f"{type(self).__name__}, got {value!r}")
+        self._engine = value
 
     def _complete_columns(self, cols, x, P, table, s0, lo, hi, max_iter, max_restarts, tol, restart_cost):
         """Discrete start, LM search and restarts on the input columns ``cols``.
@@ -513,7 +531,9 @@ class LocalPSOM(PSOM):
         How often the window may move per trial.
     """
 
-    engine = "numpy"  # per-query windows: the vectorised search
+    # per-query windows: the vectorised search only (the compiled one would search the whole grid)
+    engines = ("numpy",)
+    _engine = "numpy"
 
     def __init__(self, axes, weights, window=3, margin=0.1, max_shifts=4):
         self.window = window

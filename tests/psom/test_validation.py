@@ -114,3 +114,22 @@ def test_margin_must_be_a_number(net, margin):
         psom.PSOM(net.axes, net.weights, margin=margin)
     with pytest.raises(TypeError, match="margin must be a number"):
         net.complete(np.zeros(5), np.ones(5), margin=margin)
+
+
+@pytest.mark.parametrize("cls, engine", [(psom.PSOM, "Numba"), (psom.PSOM, None), (psom.LocalPSOM, "numba"),
+                                         (psom.LocalPSOM, "fast")])
+def test_unknown_engine_is_a_value_error(cls, engine):
+    """A misspelt engine ran the numpy search silently; "numba" on a LocalPSOM searched the whole grid."""
+    w = np.random.default_rng(0).normal(size=(3, 4, 5))
+    net = cls(AX, w) if cls is psom.PSOM else cls(AX, w, window=2)
+    before = net.engine
+    with pytest.raises(ValueError, match="engine must be one of"):
+        net.engine = engine
+    assert net.engine == before
+
+
+def test_engines_can_be_chosen_per_network():
+    a, b = psom.PSOM(AX, W), psom.PSOM(AX, W)
+    a.engine = "numpy"
+    assert (a.engine, b.engine, psom.PSOM.engines) == ("numpy", "numba", ("numba", "numpy"))
+    assert psom.LocalPSOM(AX, W, window=2).engine == "numpy"
