@@ -61,4 +61,6 @@ def test_ci_runs_make_test():
 def test_tool_help(tool, capsys, load_tool):
     with pytest.raises(SystemExit) as e:
         load_tool(tool).main(["--help"])
-    assert e.value.code == 0 and capsys.readouterr().out.startswith("usage:")
+    out = capsys.readouterr().out
+    assert e.value.code == 0 and out.startswith("usage:")
+    assert not out.split("\n\n")[1].startswith("options:"), "no description under the usage"

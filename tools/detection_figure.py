@@ -7,7 +7,7 @@ drawn at random, the bottom row the CNN's five largest errors. Right: the
 share of visible tips within a pixel error, per detector, with the CNN's
 targets (mean 1.0 px, 95th percentile 2.5 px) marked.
 
-    .venv/bin/python tools/detection_figure.py [--n 500] [--seed 7] [--out docs/detection.png]
+    .venv/bin/python tools/detection_figure.py [--n 500] [--seed 7] [--out docs/detection.png] [--force]
 """
 
 from __future__ import annotations

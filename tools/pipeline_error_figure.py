@@ -8,7 +8,7 @@ the PSOMs), with the targets (mean 1 mm, max 4 mm) marked.  Right: the
 default setting's fingertip error against the left view's detection error
 of the same tip.
 
-    .venv/bin/python tools/pipeline_error_figure.py [--n 1000] [--seed 0] [--out docs/pipeline_errors.png]
+    .venv/bin/python tools/pipeline_error_figure.py [--n 1000] [--seed 0] [--out docs/pipeline_errors.png] [--force]
 """
 
 from __future__ import annotations

@@ -1,8 +1,12 @@
 #!/usr/bin/env python
 """Train the fingertip detectors (CNN and LLM baseline) on rendered data; write data/detector_*.
 
-    .venv/bin/python tools/train_detector.py                # full training (CPU, 2 threads)
-    .venv/bin/python tools/train_detector.py --only llm     # retrain one detector on the cached renders
+    .venv/bin/python tools/train_detector.py --force              # full training (CPU, 2 threads) into data/
+    .venv/bin/python tools/train_detector.py --only llm --force   # retrain one detector on the cached renders
+    .venv/bin/python tools/train_detector.py --out DIR            # train elsewhere; data/ is left alone
+
+Existing weights in ``--out`` (by default the committed ones in data/) are
+kept unless --force.
 
 The renders are made once and cached under /tmp (GREFIT_DETECT_CACHE); the
 same ``--n``/``--seed`` reuse them.  Everything draws from ``--seed``, so a
@@ -104,7 +108,7 @@ def _check_overwrite(ap, args, out):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=10000, help="rendered training images (default 10000)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--coarse-epochs", type=int, default=40)
