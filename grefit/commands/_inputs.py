@@ -88,7 +88,8 @@ def note_detector_size(rig, detector):
 
     The committed detectors learnt fingertips in 640×480 views of the default
     rig (a hand about 35 cm away); other sizes change the hand's scale in
-    pixels, and far smaller views may find no hand at all.  Views smaller
+    pixels (the CNN resizes such views to the trained width; the LLM's finer
+    levels do not), and far smaller views may find no hand at all.  Views smaller
     than the detector's crops (:func:`detector_min_side`) raise UsageError:
     the detector could not run on them at all.
     """
@@ -99,9 +100,10 @@ def note_detector_size(rig, detector):
         raise UsageError(f"the {detector} detector needs views of at least {side}x{side} pixels (its crops), but "
                          f"the rig's are {rig.image_size[0]}x{rig.image_size[1]}")
     if detector in ("cnn", "llm") and tuple(rig.image_size) != trained:
+        how = (f"they are detected resized to {trained[0]} pixels wide (the default rig's field of view assumed)"
+               if detector == "cnn" else "expect lower accuracy, or no hand found in much smaller ones")
         print(f"note: the {detector} detector was trained on {trained[0]}x{trained[1]} views; these are "
-              f"{rig.image_size[0]}x{rig.image_size[1]}: expect lower accuracy, or no hand found in much smaller ones",
-              file=sys.stderr)
+              f"{rig.image_size[0]}x{rig.image_size[1]}: {how}", file=sys.stderr)
 
 
 def detector_min_side(detector):
