@@ -425,7 +425,12 @@ class PalmPose:
 
     def perturbed(self, rng, rot_deg=10.0, shift_m=0.02):
         """A random nearby pose: rotation by up to ``rot_deg`` about a random
-        axis through the wrist, shift uniform in ``±shift_m`` per axis."""
+        axis through the wrist, shift uniform in ``±shift_m`` per axis.
+        ``rng``: a numpy Generator or an integer seed."""
+        if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
+            rng = np.random.default_rng(int(rng))
+        elif not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy.random.Generator or a seed (an integer >= 0), got {rng!r}")
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
         ang = np.radians(rng.uniform(-rot_deg, rot_deg))

@@ -240,8 +240,11 @@ class StereoReader:
         """Yield ``(frame_indices (B,), lefts (B, H, W, 3), rights (B, H, W, 3))``.
 
         Raises :class:`VideoError` where the input turns out truncated or the
-        views end at different frames (after the batches before it).
+        views end at different frames (after the batches before it), and
+        ValueError for a ``batch_size`` that is not a positive integer.
         """
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
         if self._thread is None:
             self._thread = threading.Thread(target=self._run, name="stereo-decode", daemon=True)
             self._thread.start()

@@ -368,3 +368,35 @@ def test_whole_number_settings_are_not_cut(posture):
     with pytest.raises(ValueError, match="refine must be a whole number"):
         Pipeline(default_rig(), default_palm_pose(), posture=posture, refine=1.5)
     assert TipStereo(default_rig(), half=6.0, fallback_half=None).n == 13
+
+
+@pytest.mark.parametrize("size", [0, -2, 2.5, True])
+def test_stereo_reader_refuses_a_batch_size_that_is_not_positive(tmp_path, size):
+    # batches(0) yielded batches of one without a word
+    import cv2
+
+    from grefit.stereo_video import open_stereo
+
+    path = tmp_path / "v.avi"
+    w = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (64, 48))
+    for _ in range(3):
+        w.write(np.zeros((48, 64, 3), np.uint8))
+    w.release()
+    reader = open_stereo(path, path)
+    try:
+        with pytest.raises(ValueError, match="batch_size must be a positive integer"):
+            next(iter(reader.batches(size)))
+        assert [len(i) for i, _, _ in reader.batches(2)] == [2, 1]
+    finally:
+        reader.close()
+
+
+def test_palm_pose_perturbed_takes_a_seed():
+    from grefit.rig import default_palm_pose
+
+    pose = default_palm_pose()
+    a, b = pose.perturbed(5), pose.perturbed(np.random.default_rng(5))
+    np.testing.assert_array_equal(a.R, b.R)
+    np.testing.assert_array_equal(a.t, b.t)
+    with pytest.raises(TypeError, match="rng must be"):
+        pose.perturbed("5")
