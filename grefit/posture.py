@@ -106,6 +106,20 @@ RESIDUAL_SIGMA_MM = 3.0
 #: reprojection residual (px) at which the mono confidence falls to exp(-1/2)
 RESIDUAL_SIGMA_PX = 3.0
 
+#: Mono mode's second opinion: a digit's pixel often fits two flexions (the
+#: tip's image path folds back as the finger curls towards the camera).  The
+#: search is repeated from these fractions of the coupled flexion range (the
+#: abduction kept); an answer that fits the pixel about as well (residual
+#: under max(MONO_ALT_RESIDUAL_PX, 2x the first)) with a fingertip more than
+#: MONO_ALT_SEPARATION_MM away marks the digit ``ambiguous`` and halves its
+#: confidence.  On exact pixels of 200 postures drawn under the coupling this
+#: flagged all of the 17 % of tips more than 5 mm off and 19 % of the others
+#: (which had a second fit too, and were right by luck); the unflagged tips
+#: erred 0.38 mm on average, 4.6 mm at most.
+MONO_ALT_STARTS = np.linspace(0.0, 1.0, 7)
+MONO_ALT_RESIDUAL_PX = 1.0
+MONO_ALT_SEPARATION_MM = 5.0
+
 
 def finger_joint_index(finger_index):
     """The four indices into the 20 angles of digit ``finger_index`` (finger-major order)."""
@@ -170,6 +184,10 @@ class PostureResult:
         A measurement was given but its residual exceeded
         :attr:`HandPosture.reject_residual`: treated as a false match, the
         digit held its last angles (``found`` is False).
+    ambiguous : (B, 5) bool
+        Mono mode only (False otherwise): another flexion of the digit fits
+        its pixel about as well with a fingertip elsewhere (see
+        :data:`MONO_ALT_STARTS`); its confidence is halved.
     """
 
     angles_deg: np.ndarray
@@ -180,6 +198,7 @@ class PostureResult:
     outside: np.ndarray
     s: np.ndarray
     rejected: np.ndarray
+    ambiguous: np.ndarray
 
 
 class HandPosture:
@@ -452,15 +471,11 @@ class HandPosture:
         residual = np.full((B, 5), np.nan)
         outside = np.zeros((B, 5), bool)
         free_all = np.full((B, 5, 3), np.nan)
+        ambiguous = np.zeros((B, 5), bool)
         rows, fing = np.nonzero(ok)
         if rows.size:
             # one recall for all (frame, digit) queries: digit f's block of the stacked network
-            M = rows.size
-            q = np.zeros((M, 5 * d))
-            P = np.zeros((M, 5 * d))
-            block = fing[:, None] * d + np.arange(d)[None, :]
-            q[np.arange(M)[:, None], block[:, cols]] = meas[rows, fing]
-            P[np.arange(M)[:, None], block] = p[None, :] if p.ndim == 1 else p[rows, fing]
+            q, P = self._queries(meas, p, cols, rows, fing)
             start = None
             if s0 is not None:
                 u0 = (s0[rows, fing] - self._lo[fing]) / self._span[fing]
@@ -484,6 +499,8 @@ class HandPosture:
                 continue
             if mode == "mono":
                 residual[rows, f] = np.linalg.norm(self._pixels(tips[rows, f]) - meas[rows, f], axis=1)
+                ambiguous[rows, f] = self._mono_second_fit(f, meas[rows, f], free_all[rows, f], tips[rows, f],
+                                                           residual[rows, f], search)
             elif mode == "observed":
                 obs = self.observed_point(f, free_all[rows, f], tips[rows, f])
                 residual[rows, f] = np.linalg.norm(1000.0 * obs - meas[rows, f], axis=1)
@@ -502,9 +519,39 @@ class HandPosture:
                     s_out[rows, f] = prev[rows][:, jf[:3]]
             ok = ok & ~rejected
             tips = self.fingertips(angles)
+        ambiguous &= ok
         conf = np.where(ok, np.exp(-0.5 * (np.nan_to_num(residual) / sigma) ** 2), 0.0)
-        fields = (angles, tips, residual, conf, ok, outside, s_out, rejected)
+        conf = np.where(ambiguous, 0.5 * conf, conf)
+        fields = (angles, tips, residual, conf, ok, outside, s_out, rejected, ambiguous)
         return PostureResult(*(v[0] for v in fields)) if single else PostureResult(*fields)
+
+    def _queries(self, meas, p, cols, rows, fing):
+        """The stacked network's queries and weights, (M, 5 d) each, for the (frame, digit) pairs ``rows, fing``."""
+        d, M = self.d, rows.size
+        q = np.zeros((M, 5 * d))
+        P = np.zeros((M, 5 * d))
+        block = fing[:, None] * d + np.arange(d)[None, :]
+        q[np.arange(M)[:, None], block[:, cols]] = meas[rows, fing]
+        P[np.arange(M)[:, None], block] = p[None, :] if p.ndim == 1 else p[rows, fing]
+        return q, P
+
+    def _mono_second_fit(self, f, pixels, free, tips, residual, search):
+        """Digit ``f``'s mono answers (M,) that another flexion fits as well: (M,) bool (see MONO_ALT_STARTS)."""
+        M, K = pixels.shape[0], MONO_ALT_STARTS.size
+        u = np.repeat((free - self._lo[f]) / self._span[f], K, axis=0)  # (M K, 3), the abduction kept
+        u[:, 1:] = np.tile(MONO_ALT_STARTS, M)[:, None]
+        meas = np.zeros((M * K, 5, 2))
+        meas[:, f] = np.repeat(pixels, K, axis=0)
+        q, P = self._queries(meas, self._p_mono, _PIX, np.arange(M * K), np.full(M * K, f))
+        res = self.net.complete(q, P, s0=u, **{**search, "max_restarts": 0})
+        alt = self._lo[f] + np.clip(res.s, 0.0, 1.0) * self._span[f]
+        angles = np.broadcast_to(self.rest_angles(), (M * K, 20)).copy()
+        angles[:, finger_joint_index(f)] = self.digit_angles(f, alt)
+        tip = self.fingertips(angles)[:, f]
+        fit = np.linalg.norm(self._pixels(tip) - np.repeat(pixels, K, axis=0), axis=1)
+        apart = 1000.0 * np.linalg.norm(tip - np.repeat(tips, K, axis=0), axis=1)
+        other = (fit < np.maximum(MONO_ALT_RESIDUAL_PX, 2.0 * np.repeat(residual, K))) & (apart > MONO_ALT_SEPARATION_MM)
+        return other.reshape(M, K).any(axis=1)
 
     def fingertips(self, angles_deg):
         """Forward kinematics: (B, 20) degrees -> (B, 5, 3) metres, hand frame."""

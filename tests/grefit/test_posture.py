@@ -155,6 +155,26 @@ def test_mono_pixels_under_the_tendon_coupling(hand, placed):
     assert np.nanmedian(res.residual) < 1.0  # pixels
 
 
+def test_mono_flags_digits_whose_pixel_another_flexion_fits(hand, placed):
+    """The other branch's answers were reported with confidence 0.99; now they are flagged ambiguous, confidence halved."""
+    rig, pose = default_rig(), default_palm_pose()
+    angles = random_test_postures(120, 14, hand, mono=True)
+    tips = hand.fingertips(angles)
+    px = rig.project(pose.apply(tips).reshape(-1, 3), "left").reshape(-1, 5, 2)
+    res = placed.solve_mono(px)
+    err = 1000.0 * np.linalg.norm(res.tips_hand - tips, axis=2)
+    assert np.mean(err > 5.0) > 0.05  # the ambiguity is real on this draw
+    assert np.all(res.ambiguous[err > 10.0]) and np.mean(res.ambiguous[err > 5.0]) > 0.95  # the wrong branch's
+    assert np.mean(res.ambiguous[err <= 5.0]) < 0.35  # most right ones are not
+    assert np.mean(err[~res.ambiguous]) < 1.0
+    # the flag halves the residual's confidence
+    sigma = 3.0
+    conf = np.exp(-0.5 * (res.residual / sigma) ** 2)
+    np.testing.assert_allclose(res.confidence, np.where(res.ambiguous, 0.5, 1.0) * conf)
+    # stereo input is never ambiguous
+    assert not placed.solve(tips).ambiguous.any()
+
+
 def test_unreachable_measurement_is_rejected_and_held(hand, placed):
     angles = random_test_postures(3, 6, hand)
     tips = hand.fingertips(angles)
