@@ -114,7 +114,7 @@ def _lm(s, xb, Pb, table, use_table, lo, hi, span, max_iter, tol, ftol, atol,
         cost += p[c] * r[c] * r[c]
         for i in range(m):
             diag += p[c] * J[i, c] * J[i, c]
-    lam = 1e-3 * diag / m + 1e-12
+    lam = max(1e-3 * diag / m, 1e-290)  # relative, as in _search.levenberg_marquardt
     nit = 0
     for t in range(max_iter):
         if use_table:

@@ -220,7 +220,11 @@ def levenberg_marquardt(evaluate, x, p, table, s, lo, hi, max_iter, tol, atol, f
     R = w - X
     pt = weights(0, P)
     C = (pt * R * R).sum(0)
-    lam = 1e-3 * (pt * (J * J).sum(0)).sum(0) / m + 1e-12
+    # damping relative to J^T P J alone: an absolute floor (it was 1e-12) swamps
+    # the curvature of a map whose dw/ds is small in the user's units (s in
+    # encoder counts, w in metres), and the first tiny step passed ftol as
+    # converged; the floor only keeps lam > 0 where J^T P J = 0
+    lam = np.maximum(1e-3 * (pt * (J * J).sum(0)).sum(0) / m, 1e-290)
     for t in range(max_iter):
         if idx.size == 0:
             break

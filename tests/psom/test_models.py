@@ -1,0 +1,33 @@
+"""The public API on kinematic models in units the project's own tests never use."""
+
+import numpy as np
+import pytest
+
+import psom
+
+L1, L2 = 0.5, 0.4
+
+
+def planar_fk(th):
+    """A 2-link planar arm, links L1, L2 (m): joint angles (N, 2) rad -> tip (N, 2) m."""
+    return np.c_[L1 * np.cos(th[:, 0]) + L2 * np.cos(th[:, 0] + th[:, 1]),
+                 L1 * np.sin(th[:, 0]) + L2 * np.sin(th[:, 0] + th[:, 1])]
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+@pytest.mark.parametrize("counts_per_rad, metres", [(1e5, 1e-6), (1e7, 1e-3), (1.0, 1.0)])
+def test_inverse_is_unit_invariant(engine, counts_per_rad, metres):
+    # joints in encoder counts, the tip in micrometres-as-metres: dw/ds ~ 1e-11.
+    # An absolute damping floor of 1e-12 used to swamp that curvature: the
+    # first step hardly moved, passed ftol, and 996 of 1000 answers came back
+    # 0.77 rad off with converged=True.
+    k = counts_per_rad
+    axes = [psom.chebyshev_nodes(6, -1.0 * k, 1.5 * k), psom.chebyshev_nodes(6, 0.3 * k, 2.5 * k)]
+    net = psom.PSOM.from_function(axes, lambda s: np.c_[s, planar_fk(s / k) * metres])
+    net.engine = engine
+    rng = np.random.default_rng(0)
+    th = np.c_[rng.uniform(-0.9, 1.4, 50), rng.uniform(0.4, 2.4, 50)]
+    res = net.complete(np.c_[np.full((50, 2), np.nan), planar_fk(th) * metres], p=[0, 0, 1, 1])
+    assert res.converged.all()
+    # the 6x6 Chebyshev grid interpolates the arm to about 2 mrad
+    assert np.abs(res.x[:, :2] / k - th).max() < 5e-3
