@@ -90,7 +90,10 @@ class SOM:
         for W in self._initials(X, shape, grid):
             W = self._train(X, W, d2_grid, s0, s1)
             qe = float(np.mean(np.sqrt(((X - W[self._bmu(X, W)]) ** 2).sum(-1))))
-            if best is None or qe < best[1] - 1e-12:
+            # ties (float noise between equal maps) keep the earlier pairing; the
+            # margin is relative, an absolute 1e-12 swallowed real differences
+            # of data in small units (nanometres as metres)
+            if best is None or qe < best[1] * (1.0 - 1e-12):
                 best = (W, qe)
         W, qe = best
         self.weights_ = W.reshape(tuple(shape) + (X.shape[1],))

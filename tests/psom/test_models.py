@@ -31,3 +31,17 @@ def test_inverse_is_unit_invariant(engine, counts_per_rad, metres):
     assert res.converged.all()
     # the 6x6 Chebyshev grid interpolates the arm to about 2 mrad
     assert np.abs(res.x[:, :2] / k - th).max() < 5e-3
+
+
+@pytest.mark.parametrize("unit", [1e-9, 1e6])
+def test_som_fit_is_unit_equivariant(unit):
+    # a 4x6 map tries two pairings of grid and principal axes and keeps the
+    # one of smaller quantisation error; an absolute 1e-12 tie margin kept the
+    # first (worse) one for data in units of 1e-9
+    rng = np.random.default_rng(0)
+    th = rng.uniform(0, 1, (400, 2)) * 1.5 + [-0.5, 0.5]
+    X = np.c_[th, planar_fk(th)] + rng.normal(0, 0.005, (400, 4))
+    ref = psom.SOM((4, 6)).fit(X)
+    som = psom.SOM((4, 6)).fit(X * unit)
+    np.testing.assert_allclose(som.weights_ / unit, ref.weights_, rtol=0, atol=1e-9)
+    assert som.quantization_error_ / unit == pytest.approx(ref.quantization_error_, rel=1e-9)
