@@ -135,6 +135,10 @@ class SOM:
 
     @staticmethod
     def _bmu(X, W):
+        # centred first: with a large offset (positions 1e8 from the origin)
+        # |w|^2 - 2 x.w cancels the distances away entirely
+        c = W.mean(axis=0)
+        X, W = X - c, W - c
         D = (W ** 2).sum(1)[None, :] - 2.0 * X @ W.T
         return D.argmin(axis=1)
 

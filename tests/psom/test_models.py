@@ -45,3 +45,16 @@ def test_som_fit_is_unit_equivariant(unit):
     som = psom.SOM((4, 6)).fit(X * unit)
     np.testing.assert_allclose(som.weights_ / unit, ref.weights_, rtol=0, atol=1e-9)
     assert som.quantization_error_ / unit == pytest.approx(ref.quantization_error_, rel=1e-9)
+
+
+def test_som_fit_is_offset_invariant():
+    # tip positions 1e8 from the origin (micrometres in a site frame): the
+    # expanded |w|^2 - 2 x.w of the best-match search lost the distances and
+    # the quantisation error grew from 0.23 to 0.90
+    rng = np.random.default_rng(1)
+    th = np.c_[rng.uniform(-0.9, 1.4, 500), rng.uniform(0.4, 2.4, 500)]
+    X = np.c_[th, planar_fk(th)]
+    ref = psom.SOM((4, 4)).fit(X)
+    som = psom.SOM((4, 4)).fit(X + [0, 0, 1e8, 1e8])
+    assert som.quantization_error_ == pytest.approx(ref.quantization_error_, rel=1e-6)
+    np.testing.assert_array_equal(som.predict(X + [0, 0, 1e8, 1e8]), ref.predict(X))
