@@ -398,6 +398,10 @@ class PSOM:
                 tree = self._trees[key] = cKDTree(Wc * np.sqrt(p))
             _, idx = tree.query(x * np.sqrt(p), k=k)
             return idx.reshape(x.shape[0], k)
+        # centred: with components far from the origin (1e6 and more) the
+        # expanded |w|^2 - 2 x.w loses the distances and ranks nodes at random
+        c = Wc.mean(axis=0)
+        Wc, x = Wc - c, x - c
         D = (P @ (Wc ** 2).T) - 2.0 * ((x * P) @ Wc.T)
         if k < N:
             part = np.argpartition(D, k - 1, axis=1)[:, :k]

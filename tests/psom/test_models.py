@@ -58,3 +58,19 @@ def test_som_fit_is_offset_invariant():
     som = psom.SOM((4, 4)).fit(X + [0, 0, 1e8, 1e8])
     assert som.quantization_error_ == pytest.approx(ref.quantization_error_, rel=1e-6)
     np.testing.assert_array_equal(som.predict(X + [0, 0, 1e8, 1e8]), ref.predict(X))
+
+
+def test_numpy_search_starts_from_the_nearest_node_far_from_the_origin():
+    # tip positions 1e6 from the origin: the numpy engine's node ranking
+    # (|w|^2 - 2 x.w) lost the distances, started from arbitrary nodes and
+    # spent 11.6 iterations per query instead of 3.9; it now matches the
+    # compiled engine, which ranks by direct differences, start for start
+    axes = [psom.chebyshev_nodes(10, -1.0, 1.5), psom.chebyshev_nodes(10, 0.3, 2.5)]
+    rng = np.random.default_rng(1)
+    th = np.c_[rng.uniform(-0.9, 1.4, 200), rng.uniform(0.4, 2.4, 200)]
+    x = np.c_[np.full((200, 2), np.nan), planar_fk(th) + 1e6]
+    net = psom.PSOM.from_function(axes, lambda s: np.c_[s, planar_fk(s) + 1e6])
+    compiled = net.complete(x, p=[0, 0, 1, 1], max_iter=0, max_restarts=0)
+    net.engine = "numpy"
+    res = net.complete(x, p=[0, 0, 1, 1], max_iter=0, max_restarts=0)
+    np.testing.assert_array_equal(res.s, compiled.s)
