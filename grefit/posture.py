@@ -572,7 +572,9 @@ class PostureTracker:
     match that cold start reached in the frame before (the warm start, which
     keeps a digit on the branch it was on when a measurement could be matched
     two ways).  Two trials per query, as many as a warm start plus one
-    restart.  Both are fixed by the frame and the one
+    restart; a measured digit both reject is searched once more with the
+    mode's own restarts (:attr:`HandPosture.search`) before it is given up.
+    All are fixed by the frame and the one
     before it, so the answers do not depend on how the frames are batched.
     A digit whose tip was not found in a frame keeps the angles it had in the
     frame before (``found`` False flags it).
@@ -642,6 +644,15 @@ class PostureTracker:
             better = warmable & (np.nan_to_num(warm.residual, nan=np.inf) < np.nan_to_num(cold.residual, nan=np.inf))
             if np.any(better):
                 res = _pick(cold, warm, better)
+        # a measured digit both quick searches rejected gets the mode's full search (its restarts) before it
+        # is given up: without it, process --mono on the exact pixels of 15 coupled postures held 11 of 63
+        # visible tips (found 0) that solve_mono, and so grefit evaluate --mono, recovers
+        retry = found & ~res.found
+        if np.any(retry):
+            full = solve(measurements, found=retry, prev_angles=self.last_angles)
+            rescued = retry & full.found  # (the next frame's warm start stays the cold one: batching-independent)
+            if np.any(rescued):
+                res = _pick(res, full, rescued)
         # a digit not found (or rejected) in a frame holds the angles of its latest earlier frame
         found = res.found
         for f in range(5):

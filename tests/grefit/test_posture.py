@@ -232,6 +232,25 @@ def test_tracker_answers_do_not_depend_on_the_batching(hand):
     assert np.all(res.residual[both] <= cold.residual[both] + 1e-12)
 
 
+def test_tracker_gives_up_no_tip_that_the_full_search_finds(hand, placed):
+    """The tracker's two quick searches (no restarts) rejected mono tips that solve_mono recovers: exact pixels of
+    independent coupled postures came back found = False for 11 of 63 tips (grefit process --mono --labels)."""
+    rig, pose = default_rig(), default_palm_pose()
+    angles = random_test_postures(40, 4, hand, mono=True)
+    tips = hand.fingertips(angles)
+    px = rig.project(pose.apply(tips).reshape(-1, 3), "left").reshape(-1, 5, 2)
+    full = placed.solve_mono(px)
+    assert full.found.all()
+    res = PostureTracker(placed, mode="mono").update(px, np.ones((40, 5), bool))
+    assert res.found.all()
+    assert np.median(res.residual) < 0.5  # pixels: exact pixels are fitted, not merely accepted
+    # and the rescue does not tie the answers to the batching
+    tr = PostureTracker(placed, mode="mono")
+    parts = np.concatenate([tr.update(px[i:i + 7], np.ones((len(px[i:i + 7]), 5), bool)).angles_deg
+                            for i in range(0, 40, 7)])
+    np.testing.assert_allclose(parts, res.angles_deg, atol=1e-9)
+
+
 def test_bad_arguments(hand):
     with pytest.raises(ValueError):
         HandPosture(hand, node_kind="random")
