@@ -626,13 +626,9 @@ class LocalPSOM(PSOM):
             p_off = (P[:, off] if table is None else np.repeat(table[-1][:, None], off.size, axis=1))
             st, c, cv, nit = levenberg_marquardt(self._window_evaluator(used[off], cols), x[:, off], p_off, None,
                                                  np.clip(s[:, off], blo, bhi), blo, bhi, max_iter, tol, atol[off], ftol)
-            s[:, off], conv[off] = st, cv
+            s[:, off], cost[off], conv[off] = st, c, cv
             n_iter[off] += nit
-        # the cost under the final weights, on the window at s* (what manifold(s*) uses)
-        Hs, Wl = self._local(s.T, self._window_start(s.T), derivative=False, cols=cols)
-        r = np.matmul(Hs[:, None, :], Wl)[:, 0].T - x
-        p_final = P if table is None else table[-1][:, None]
-        cost = (p_final * r * r).sum(0)
+        # every s* now lies in the region of the window its cost was taken on: cost describes manifold(s*)
         return s, cost, conv, n_iter
 
     def _window_evaluator(self, starts, cols):
