@@ -589,8 +589,8 @@ def _tip_and_jacobian(th, links=None):
 
     ``links``: l1 ... l4, (4,) (default: the current :data:`LINKS_M`).
     """
-    l1, *links = _links() if links is None else links
-    links = np.array(links)
+    L = _links() if links is None else links
+    l1, links = L[0], L[1:]
     phi = _DPHI @ th
     cphi, sphi = np.cos(phi), np.sin(phi)
     rho, zeta = links @ cphi, links @ sphi
