@@ -545,9 +545,7 @@ class HandPosture:
         q, P = self._queries(meas, self._p_mono, _PIX, np.arange(M * K), np.full(M * K, f))
         res = self.net.complete(q, P, s0=u, **{**search, "max_restarts": 0})
         alt = self._lo[f] + np.clip(res.s, 0.0, 1.0) * self._span[f]
-        angles = np.broadcast_to(self.rest_angles(), (M * K, 20)).copy()
-        angles[:, finger_joint_index(f)] = self.digit_angles(f, alt)
-        tip = self.fingertips(angles)[:, f]
+        tip = np.asarray(self.hand.finger_tip(self.fingers[f], self.digit_angles(f, alt)), dtype=float)  # m
         fit = np.linalg.norm(self._pixels(tip) - np.repeat(pixels, K, axis=0), axis=1)
         apart = 1000.0 * np.linalg.norm(tip - np.repeat(tips, K, axis=0), axis=1)
         other = (fit < np.maximum(MONO_ALT_RESIDUAL_PX, 2.0 * np.repeat(residual, K))) & (apart > MONO_ALT_SEPARATION_MM)
