@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["float_array"]
+__all__ = ["float_array", "is_whole", "whole_number", "generator"]
 
 
 def float_array(a, name, unit=None, kinds="iuf"):
@@ -21,3 +21,25 @@ def float_array(a, name, unit=None, kinds="iuf"):
         what = f" ({unit})" if unit else ""
         raise TypeError(f"{name} must be an array of numbers{what}, got {type(a).__name__} of dtype {raw.dtype}")
     return raw.astype(np.float64, copy=False)
+
+
+def is_whole(v):
+    """Whether ``v`` is a whole number: an int, or a float without a fraction (not a bool, not inf or NaN)."""
+    return (not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, np.integer, float, np.floating))
+            and float(v).is_integer())
+
+
+def whole_number(v, name):
+    """``v`` as an int if it :func:`is_whole`; ``ValueError`` naming ``name`` otherwise (``int()`` cut 5.5 to 5)."""
+    if not is_whole(v):
+        raise ValueError(f"{name} must be a whole number, got {v!r}")
+    return int(v)
+
+
+def generator(rng):
+    """A numpy Generator, or one seeded by the integer ``rng`` (the same draws for the same seed)."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
+        return np.random.default_rng(int(rng))
+    raise TypeError(f"rng must be a numpy.random.Generator or a seed (an integer >= 0), got {rng!r}")

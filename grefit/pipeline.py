@@ -42,8 +42,9 @@ import numpy as np
 
 from psom._threads import single_threaded
 
+from ._arrays import whole_number
 from .posture import HandPosture, PostureTracker
-from .stereo import DEFAULT_STEREO_MODE, STEREO_MODES, TipStereo, _whole, depth_range_for, to_camera, to_hand
+from .stereo import DEFAULT_STEREO_MODE, STEREO_MODES, TipStereo, depth_range_for, to_camera, to_hand
 
 __all__ = ["Pipeline", "FrameResults", "LabelsDetector", "load_detector", "load_stereo_calibration", "DETECTORS",
            "palm_centre_hand", "STEREO_CALIBRATION_PATH", "STEREO_MODES", "DEFAULT_STEREO_MODE"]
@@ -343,7 +344,7 @@ class Pipeline:
         centre = to_camera(palm_centre_hand(self.hand)[None, :], palm_pose)
         self.palm_centre_px = np.asarray(rig.project(centre, "left"), dtype=float)[0]
         self.times = StageTimes()
-        self.refine = _whole(refine, "refine")  # 1.5 rounds were cut to 1
+        self.refine = whole_number(refine, "refine")  # 1.5 rounds were cut to 1
         if self.refine < 0:
             raise ValueError(f"refine must be >= 0, got {refine!r}")
         self.right_check = bool(right_check)

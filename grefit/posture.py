@@ -49,6 +49,7 @@ import numpy as np
 
 import psom
 
+from ._arrays import is_whole
 from .hand import JOINT_NAMES
 
 __all__ = ["HandPosture", "PostureResult", "PostureTracker", "mono_couple", "finger_joint_index",
@@ -257,8 +258,7 @@ class HandPosture:
         self.limits = np.asarray(hand_model.limits_deg, dtype=float)
         # whole numbers only: (4, 4, 5.5) was cut to (4, 4, 5) and the string "445" read as (4, 4, 5)
         if isinstance(nodes, (str, bytes)) or np.ndim(nodes) != 1 or len(nodes) != 3 or not all(
-                isinstance(n, (int, np.integer, float, np.floating)) and not isinstance(n, bool)
-                and float(n).is_integer() and n >= 2 for n in nodes):
+                is_whole(n) and n >= 2 for n in nodes):
             raise ValueError(f"nodes must be three whole counts >= 2, got {nodes!r}")
         self.nodes = tuple(int(n) for n in nodes)
         make = {"chebyshev": psom.chebyshev_nodes, "equidistant": psom.equidistant_nodes}.get(node_kind)

@@ -25,7 +25,7 @@ import numpy as np
 
 from psom._io import atomic_path
 
-from ._arrays import float_array
+from ._arrays import float_array, generator
 
 __all__ = [
     "StereoRig",
@@ -427,10 +427,7 @@ class PalmPose:
         """A random nearby pose: rotation by up to ``rot_deg`` about a random
         axis through the wrist, shift uniform in ``±shift_m`` per axis.
         ``rng``: a numpy Generator or an integer seed."""
-        if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
-            rng = np.random.default_rng(int(rng))
-        elif not isinstance(rng, np.random.Generator):
-            raise TypeError(f"rng must be a numpy.random.Generator or a seed (an integer >= 0), got {rng!r}")
+        rng = generator(rng)
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
         ang = np.radians(rng.uniform(-rot_deg, rot_deg))

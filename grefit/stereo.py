@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 import scipy.fft as sfft
 
-from ._arrays import float_array
+from ._arrays import float_array, whole_number
 
 __all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera", "depth_range_for", "EPIPOLAR_PX", "STEREO_MODES",
            "DEFAULT_STEREO_MODE"]
@@ -130,14 +130,6 @@ def depth_range_for(palm_pose, reach=0.22, near=0.08):
     return max(near, z - reach), z + reach
 
 
-def _whole(v, name):
-    """``v`` as an int if it is a whole number (not a bool); ``ValueError`` naming ``name`` otherwise."""
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer, float, np.floating)) \
-            or not float(v).is_integer():
-        raise ValueError(f"{name} must be a whole number, got {v!r}")
-    return int(v)
-
-
 def _rows(a, k, name):
     """(N, k) (or one (k,) row) as a float (N, k) array; ``ValueError`` naming ``name`` for other shapes.
 
@@ -207,7 +199,7 @@ class TipStereo:
         if self.fB <= 0:
             raise ValueError("the rig's right camera must lie to the right of the left one (rectified)")
         self.doff = float(P1[0, 2] - P2[0, 2])  # principal-point disparity offset (0 with CALIB_ZERO_DISPARITY)
-        self.half = _whole(half, "half")  # 5.5 was cut to 5
+        self.half = whole_number(half, "half")  # 5.5 was cut to 5
         if self.half < 2:
             raise ValueError(f"half must be >= 2, got {half!r}")
         try:
@@ -223,14 +215,14 @@ class TipStereo:
         self.min_score = float(min_score)
         self.color_sigma = None if color_sigma is None else float(color_sigma)
         self.inset = float(inset)
-        self.lk_iter = _whole(lk_iter, "lk_iter")
+        self.lk_iter = whole_number(lk_iter, "lk_iter")
         if self.lk_iter < 0:
             raise ValueError(f"lk_iter must be >= 0, got {lk_iter!r}")
         self.min_texture = float(min_texture)
         self.near_margin = float(near_margin)
         self.min_uniqueness = float(min_uniqueness)
         self.fallback = None
-        if fallback_half is not None and _whole(fallback_half, "fallback_half") != self.half:
+        if fallback_half is not None and whole_number(fallback_half, "fallback_half") != self.half:
             self.fallback = TipStereo(rig, half=fallback_half, depth_range=depth_range, lr_tol=lr_tol,
                                       min_score=min_score, color_sigma=color_sigma, inset=inset, lk_iter=lk_iter,
                                       min_texture=min_texture, near_margin=near_margin, fallback_half=None,

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
+from ._arrays import generator, whole_number
 from .hand import FINGERS, JOINT_NAMES, N_JOINTS, HandModel, segment_index
 
 __all__ = [
@@ -74,21 +75,10 @@ GESTURES = {
 
 def _count(n, name):
     """``n`` as a count >= 0; ``ValueError`` naming ``name`` otherwise (2.5 was cut to 2, -1 a numpy error)."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) and not (
-            isinstance(n, (float, np.floating)) and float(n).is_integer()):
-        raise ValueError(f"{name} must be a whole number, got {n!r}")
+    n = whole_number(n, name)
     if n < 0:
         raise ValueError(f"{name} must be >= 0, got {n!r}")
-    return int(n)
-
-
-def _generator(rng):
-    """A numpy Generator, or one seeded by the integer ``rng`` (the same draws for the same seed)."""
-    if isinstance(rng, np.random.Generator):
-        return rng
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
-        return np.random.default_rng(int(rng))
-    raise TypeError(f"rng must be a numpy.random.Generator or a seed (an integer >= 0), got {rng!r}")
+    return n
 
 
 def random_postures(n, rng, coupled=True, hand=None):
@@ -110,7 +100,7 @@ def random_postures(n, rng, coupled=True, hand=None):
         Degrees.
     """
     hand = hand or _HAND
-    n, rng = _count(n, "n"), _generator(rng)
+    n, rng = _count(n, "n"), generator(rng)
     lo, hi = hand.limits_deg[:, 0], hand.limits_deg[:, 1]
     a = rng.uniform(lo, hi, size=(n, N_JOINTS))
     return hand.couple(a) if coupled else a
@@ -139,7 +129,7 @@ def smooth_trajectory(n_frames, rng, fps=30.0, hand=None, p_gesture=0.35, key_in
         Degrees; coupled and within the limits at every frame.
     """
     hand = hand or _HAND
-    n_frames, rng = _count(n_frames, "n_frames"), _generator(rng)
+    n_frames, rng = _count(n_frames, "n_frames"), generator(rng)
     try:
         fps, lo_s, hi_s, p_gesture = float(fps), *map(float, key_interval_s), float(p_gesture)
     except (TypeError, ValueError):
