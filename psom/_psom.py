@@ -131,9 +131,12 @@ class PSOM:
         J : (d, m) or (B, d, m) float
         """
         s2, single = self._as_batch(s, self.m, "s")
-        per_axis = [lagrange_columns(self.axes[i], s2[:, i], self._bw[i]) for i in range(self.m)]
-        J = np.stack(contract_grid(self._WT, per_axis)[1]).transpose(2, 1, 0)
+        J = self._blocked(self._jacobian_block, s2, self._eval_elements(True))
         return J[0] if single else J
+
+    def _jacobian_block(self, s):
+        per_axis = [lagrange_columns(self.axes[i], s[:, i], self._bw[i]) for i in range(self.m)]
+        return np.stack(contract_grid(self._WT, per_axis)[1]).transpose(2, 1, 0)
 
     def basis(self, s):
         """The basis functions ``H_a(s)`` of all N nodes (C order), (N,) or (B, N)."""
@@ -241,7 +244,7 @@ class PSOM:
         res = CompletionResult(w, best_s, cost, out[2], outside, out[3], out[4])
         return res._squeeze() if single else res
 
-    #: queries per block of the numpy search: keeps a block's temporaries in cache
+    #: queries per block of the numpy search: keeps a block's temporaries in cache (fewer on a big grid)
     chunk = 2048
 
     #: the search engines this class offers (see :attr:`engine`)
@@ -297,9 +300,11 @@ class PSOM:
                              threshold, atol):
         """The numpy search: trials from ranked nodes (or ``s0``) over the queries still above ``threshold``."""
         B = x.shape[0]
+        # a big grid's blocks are smaller: their temporaries grow with the grid
+        chunk = max(1, min(self.chunk, self._block_elements // self._search_elements(cols.size)))
         n_nodes = max(n_trials_max - (1 if s0 is not None else 0), 1)
-        ranked = np.concatenate([self._rank_nodes(x[c:c + self.chunk], p_first[c:c + self.chunk], n_nodes, cols)
-                                 for c in range(0, B, self.chunk)])
+        ranked = np.concatenate([self._rank_nodes(x[c:c + chunk], p_first[c:c + chunk], n_nodes, cols)
+                                 for c in range(0, B, chunk)])
 
         best_s = np.zeros((B, self.m))
         best_cost = np.full(B, np.inf)
@@ -317,10 +322,10 @@ class PSOM:
                 if k >= ranked.shape[1]:
                     break
                 start = self._node_start(ranked[todo, k])
-            for c in range(0, todo.size, self.chunk):
-                idx = todo[c:c + self.chunk]
+            for c in range(0, todo.size, chunk):
+                idx = todo[c:c + chunk]
                 s, cost, conv, nit = self._search(cols, x[idx].T, None if table is not None else P[idx].T, table,
-                                                  start[c:c + self.chunk].T, lo, hi, max_iter, tol, ftol, atol[idx])
+                                                  start[c:c + chunk].T, lo, hi, max_iter, tol, ftol, atol[idx])
                 s = s.T
                 n_iter[idx] += nit
                 n_trials[idx] += 1
@@ -375,8 +380,34 @@ class PSOM:
         return levenberg_marquardt(evaluate, x, P, table, start, lo, hi, max_iter, tol, atol, ftol)
 
     def _manifold_for(self, s):
+        return self._blocked(self._manifold_block, s, self._eval_elements(False))
+
+    def _eval_elements(self, derivative):
+        """Temporaries per query of one evaluation (float64 elements), for :meth:`_blocked`."""
+        return (self.m + 1 if derivative else 1) * self._WT.shape[0]
+
+    def _search_elements(self, dc):
+        """Temporaries per query of the numpy search on ``dc`` input components: the evaluation and the ranking."""
+        return (self.m + 1) * dc * (self._WT.shape[0] // self.d) + self._W.shape[0]
+
+    def _manifold_block(self, s):
         per_axis = [lagrange_columns(self.axes[i], s[:, i], self._bw[i], False) for i in range(self.m)]
         return contract_grid(self._WT, per_axis)[0].T
+
+    #: float64 elements one block of queries may hold in its largest temporaries
+    _block_elements = 1 << 22
+
+    def _blocked(self, fn, s, per_query):
+        """``fn`` over blocks of the rows of ``s``, concatenated.
+
+        ``per_query`` is the size of ``fn``'s temporaries per row: a big grid
+        (4^6 nodes in 12-D: 12 288 elements a point) evaluated all at once held
+        1.2 GB for 10 000 points, and its time grew with that.
+        """
+        b = max(1, self._block_elements // max(int(per_query), 1))
+        if s.shape[0] <= b:
+            return fn(s)
+        return np.concatenate([fn(s[c:c + b]) for c in range(0, s.shape[0], b)])
 
     def _rank_nodes(self, x, P, k, cols):
         """Indices (B, k) of the k nodes closest to ``x`` under ``P``, best first.
@@ -662,9 +693,15 @@ class LocalPSOM(PSOM):
                 hi[:, i] = np.where(iv_hi == n - 2, np.inf, a[np.minimum(iv_hi + 1, n - 1)] - eps)
         return lo, hi
 
-    def _manifold_for(self, s):
+    def _manifold_block(self, s):
         Hs, Wl = self._local(s, self._window_start(s), derivative=False)
         return np.matmul(Hs[:, None, :], Wl)[:, 0]
+
+    def _eval_elements(self, derivative):
+        return self.window ** self.m * (self.d + (self.m + 1 if derivative else 1))
+
+    def _search_elements(self, dc):
+        return self.window ** self.m * (dc + self.m + 1) + self._W.shape[0]
 
     def manifold(self, s):
         """The local manifold point: the window around ``s`` interpolates."""
@@ -690,9 +727,12 @@ class LocalPSOM(PSOM):
     def jacobian(self, s):
         """The Jacobian of the local manifold around ``s``, (d, m) or (B, d, m)."""
         s2, single = self._as_batch(s, self.m, "s")
-        (_, dH), Wl = self._local(s2, self._window_start(s2))
-        J = np.swapaxes(np.matmul(dH, Wl), 1, 2)
+        J = self._blocked(self._jacobian_block, s2, self._eval_elements(True))
         return J[0] if single else J
+
+    def _jacobian_block(self, s):
+        (_, dH), Wl = self._local(s, self._window_start(s))
+        return np.swapaxes(np.matmul(dH, Wl), 1, 2)
 
 
 def _validate_weights(weights, axes):

@@ -1,5 +1,7 @@
 """The public API on kinematic models in units the project's own tests never use."""
 
+import tracemalloc
+
 import numpy as np
 import pytest
 
@@ -74,3 +76,45 @@ def test_numpy_search_starts_from_the_nearest_node_far_from_the_origin():
     net.engine = "numpy"
     res = net.complete(x, p=[0, 0, 1, 1], max_iter=0, max_restarts=0)
     np.testing.assert_array_equal(res.s, compiled.s)
+
+
+def _peak_bytes(fn):
+    """The peak of numpy's traced allocations while ``fn()`` runs."""
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+@pytest.mark.parametrize("kind", ["PSOM", "LocalPSOM"])
+@pytest.mark.parametrize("what", ["manifold", "jacobian", "complete"])
+def test_memory_on_a_big_grid_does_not_grow_with_the_batch(kind, what):
+    # a 4^6 grid in 12-D: manifold held the (12 288, B) product of the weights
+    # with the last axis' basis, 1.2 GB for 10 000 points (jacobian 2.7 GB,
+    # the numpy search 2048 queries' worth per block); in query blocks the
+    # temporaries stay bounded, and the values are the point-by-point ones
+    axes = [psom.chebyshev_nodes(4, 0.0, 1.0)] * 6
+    W = psom.grid_points(axes)
+    W = np.concatenate([W, np.sin(W) + 0.3 * np.roll(W, 1, axis=-1) ** 2], axis=-1)
+    net = psom.PSOM(axes, W) if kind == "PSOM" else psom.LocalPSOM(axes, W, window=3)
+    net.engine = "numpy"
+    s = np.random.default_rng(0).uniform(0.1, 0.9, (1600, 6))
+    if what == "complete":
+        x = np.c_[s, np.full((1600, 6), np.nan)]
+        call = lambda b: net.complete(x[:b], p=[1] * 6 + [0] * 6, max_restarts=0)  # noqa: E731
+    else:
+        call = lambda b: getattr(net, what)(s[:b])  # noqa: E731
+    small, big = _peak_bytes(lambda: call(400)), _peak_bytes(lambda: call(1600))
+    assert big < 1.5 * small + 4 * 1600 * 12 * 6 * 8  # the answers themselves may grow
+    out = call(1600)
+    idx = np.arange(0, 1600, 97)
+    ref = net.basis(s[idx]) @ W.reshape(-1, 12)  # the tensor-product basis: another code path
+    if what == "jacobian":
+        h = 1e-6
+        ref = np.stack([(net.basis(s[idx] + h * e) - net.basis(s[idx] - h * e)) @ W.reshape(-1, 12) / (2 * h)
+                        for e in np.eye(6)], axis=-1)
+        np.testing.assert_allclose(out[idx], ref, rtol=0, atol=1e-6)
+    else:
+        np.testing.assert_allclose(out.x[idx] if what == "complete" else out[idx], ref, rtol=0, atol=1e-9)
