@@ -412,11 +412,45 @@ class PSOM:
     def _rank_nodes(self, x, P, k, cols):
         """Indices (B, k) of the k nodes closest to ``x`` under ``P``, best first.
 
-        ``x`` and ``P`` hold only the components ``cols``.
+        ``x`` and ``P`` hold only the components ``cols``.  Nodes that share
+        those components (the joints an input does not depend on: a SCARA's
+        wrist for a target position) tie exactly; they are ranked by node
+        index, as the compiled engine ranks them, so that both start from the
+        same node (the k-d tree and argsort put tied nodes in any order).
         """
-        Wc = self._columns(cols)[1]
-        N = Wc.shape[0]
+        rows, members = self._node_groups(cols)
+        N = self._W.shape[0]
         k = min(k, N)
+        ranked = self._rank_rows(rows, members[:, 0], x, P, min(k, rows.shape[0]), cols)
+        if members.shape[1] == 1:
+            return members[ranked, 0]
+        flat = members[ranked].reshape(x.shape[0], -1)  # each group's nodes, ascending, -1 padded
+        order = np.argsort(flat < 0, axis=1, kind="stable")
+        return np.take_along_axis(flat, order, axis=1)[:, :k]
+
+    def _node_groups(self, cols):
+        """The distinct rows of the weights on ``cols`` (U, dc) and their nodes (U, M): ascending, -1 padded (cached)."""
+        key = b"groups" + cols.tobytes()
+        cache = self.__dict__.setdefault("_col_cache", {})
+        if key not in cache:
+            Wc = self._columns(cols)[1] + 0.0  # + 0.0: -0.0 and 0.0 are one value
+            N = Wc.shape[0]
+            rows, inv = np.unique(Wc, axis=0, return_inverse=True)
+            inv = inv.ravel()
+            if rows.shape[0] == N:
+                cache[key] = (self._columns(cols)[1], np.arange(N)[:, None])
+            else:
+                order = np.argsort(inv, kind="stable")
+                counts = np.bincount(inv, minlength=rows.shape[0])
+                first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+                members = np.full((rows.shape[0], counts.max()), -1)
+                members[inv[order], np.arange(N) - first[inv[order]]] = order
+                cache[key] = (rows, members)
+        return cache[key]
+
+    def _rank_rows(self, Wc, first, x, P, k, cols):
+        """Indices (B, k) of the k rows of ``Wc`` closest to ``x`` under ``P``; ties go to the lower ``first``."""
+        N = Wc.shape[0]
         uniform = np.all(P == P[0])
         if uniform and N > 128:
             # a k-d tree over the weighted input components: O(log N) per query
@@ -427,8 +461,10 @@ class PSOM:
                 if len(self._trees) > 8:
                     self._trees.clear()
                 tree = self._trees[key] = cKDTree(Wc * np.sqrt(p))
-            _, idx = tree.query(x * np.sqrt(p), k=k)
-            return idx.reshape(x.shape[0], k)
+            dist, idx = tree.query(x * np.sqrt(p), k=k)
+            dist, idx = dist.reshape(x.shape[0], k), idx.reshape(x.shape[0], k)
+            order = np.lexsort((first[idx], dist), axis=1)
+            return np.take_along_axis(idx, order, axis=1)
         # centred: with components far from the origin (1e6 and more) the
         # expanded |w|^2 - 2 x.w loses the distances and ranks nodes at random
         c = Wc.mean(axis=0)
@@ -438,7 +474,7 @@ class PSOM:
             part = np.argpartition(D, k - 1, axis=1)[:, :k]
         else:
             part = np.broadcast_to(np.arange(N), D.shape)
-        order = np.argsort(np.take_along_axis(D, part, axis=1), axis=1)
+        order = np.lexsort((first[part], np.take_along_axis(D, part, axis=1)), axis=1)
         return np.take_along_axis(part, order, axis=1)
 
     def _node_start(self, flat):

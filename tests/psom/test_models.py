@@ -118,3 +118,45 @@ def test_memory_on_a_big_grid_does_not_grow_with_the_batch(kind, what):
         np.testing.assert_allclose(out[idx], ref, rtol=0, atol=1e-6)
     else:
         np.testing.assert_allclose(out.x[idx] if what == "complete" else out[idx], ref, rtol=0, atol=1e-9)
+
+
+def scara_fk(q):
+    """A SCARA arm (links 0.4, 0.25 m): joints (N, 4) (rad, rad, m, rad) -> tip x, y, z (m) and yaw (rad)."""
+    a, b = q[:, 0], q[:, 0] + q[:, 1]
+    return np.c_[0.4 * np.cos(a) + 0.25 * np.cos(b), 0.4 * np.sin(a) + 0.25 * np.sin(b), 0.3 - q[:, 2], b + q[:, 3]]
+
+
+@pytest.mark.parametrize("shape", [(5, 5, 2, 3), (6, 6, 3, 3)])  # 150 nodes: sorted distances; 324: the k-d tree
+@pytest.mark.parametrize("per_query_p", [False, True])
+def test_engines_agree_where_nodes_tie_on_the_inputs(shape, per_query_p):
+    # a SCARA's target position (x, y) does not depend on its lift and wrist:
+    # the 6 or 9 nodes of one (th1, th2) tie exactly under those inputs.  The
+    # compiled engine starts from the lowest node index among them; the numpy
+    # engine took whichever the k-d tree or argsort put first, so for 84-89 %
+    # of these queries the two engines returned different joints
+    axes = [psom.chebyshev_nodes(shape[0], -1, 1), psom.chebyshev_nodes(shape[1], 0.3, 2.2),
+            psom.equidistant_nodes(shape[2], 0, 0.15), psom.equidistant_nodes(shape[3], -1, 1)]
+    net = psom.PSOM.from_function(axes, lambda q: np.c_[q, scara_fk(q)])
+    rng = np.random.default_rng(0)
+    q = rng.uniform([a[0] for a in axes], [a[-1] for a in axes], (300, 4))
+    r = net.manifold(q)
+    x = np.c_[np.full((300, 4), np.nan), r[:, 4:6], np.full((300, 2), np.nan)]
+    p = np.array([0, 0, 0, 0, 1, 1, 0, 0.0])
+    if per_query_p:
+        p = p * rng.uniform(0.5, 2.0, (300, 1))
+    # the start (no iteration): the lowest-index node among the nearest, border nodes moved a third inwards
+    nodes = psom.grid_points(axes).reshape(-1, 4)
+    dist = (((net.weights.reshape(-1, 8) - np.nan_to_num(x)[:, None, :]) ** 2) * np.broadcast_to(p, x.shape)[:, None, :]).sum(-1)
+    first = nodes[np.argsort(dist, axis=1, kind="stable")[:, 0]]
+    for i, a in enumerate(axes):
+        first[:, i] = np.where(first[:, i] == a[0], a[0] + (a[1] - a[0]) / 3, first[:, i])
+        first[:, i] = np.where(first[:, i] == a[-1], a[-1] - (a[-1] - a[-2]) / 3, first[:, i])
+    for engine in ("numba", "numpy"):
+        net.engine = engine
+        np.testing.assert_allclose(net.complete(x, p, max_iter=0, max_restarts=0).s, first, rtol=0, atol=1e-12)
+    net.engine = "numba"
+    compiled = net.complete(x, p)
+    net.engine = "numpy"
+    res = net.complete(x, p)
+    np.testing.assert_allclose(res.s, compiled.s, rtol=0, atol=1e-9)
+    assert np.abs(res.x[:, 4:6] - r[:, 4:6]).max() < 1e-9
