@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import real_array
+
 __all__ = ["barycentric_weights", "lagrange_basis", "lagrange_columns", "contract_grid", "tensor_basis"]
 
 
@@ -29,11 +31,14 @@ def barycentric_weights(nodes):
     -------
     w : (..., n) float
     """
-    x = np.asarray(nodes, dtype=float)
+    x = real_array(nodes, "nodes")
+    if x.ndim < 1 or x.shape[-1] < 1:
+        raise ValueError(f"nodes must have shape (..., n) with n >= 1, got {x.shape}")
     diff = x[..., :, None] - x[..., None, :]
     n = x.shape[-1]
     diff[..., np.arange(n), np.arange(n)] = 1.0
-    prod = np.prod(diff, axis=-1)
+    with np.errstate(over="ignore", under="ignore"):  # reported below, as a ValueError
+        prod = np.prod(diff, axis=-1)
     if not np.all(np.isfinite(prod)) or np.any(prod == 0):
         raise ValueError("nodes must be finite and distinct, with products of their differences within float range "
                          "(repeated node coordinates have no Lagrange basis)")
@@ -105,10 +110,21 @@ def lagrange_basis(nodes, s, weights=None, derivative=True):
     l : (B, n) float
     dl : (B, n) float, only with ``derivative``
     """
-    x = np.asarray(nodes, dtype=float)
-    s = np.atleast_1d(np.asarray(s, dtype=float))
-    w = barycentric_weights(x) if weights is None else np.asarray(weights, dtype=float)
-    l, dl = lagrange_columns(x.T, s, w.T, derivative)
+    x = real_array(nodes, "nodes")
+    s = np.atleast_1d(real_array(s, "s"))
+    if s.ndim != 1:
+        raise ValueError(f"s must be a scalar or have shape (B,), got {s.shape}")
+    if x.ndim not in (1, 2) or x.shape[-1] < 1 or (x.ndim == 2 and x.shape[0] != s.size):
+        raise ValueError(f"nodes must have shape (n,) or ({s.size}, n) for s of shape {s.shape}, got {x.shape}")
+    w = barycentric_weights(x) if weights is None else real_array(weights, "weights")
+    if w.shape != x.shape:
+        raise ValueError(f"weights must have the shape of nodes {x.shape}, got {w.shape}")
+    return _lagrange_basis(x, s, w, derivative)
+
+
+def _lagrange_basis(nodes, s, weights, derivative=True):
+    """:func:`lagrange_basis` without the argument checks (float arrays of matching shapes)."""
+    l, dl = lagrange_columns(nodes.T, s, weights.T, derivative)
     return (l.T, dl.T) if derivative else l.T
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._basis import barycentric_weights, contract_grid, lagrange_basis, lagrange_columns, tensor_basis
+from ._basis import _lagrange_basis, barycentric_weights, contract_grid, lagrange_columns, tensor_basis
 from ._checks import real_array, real_number
 from ._nodes import grid_points, validate_axes
 from ._search import CompletionResult, Schedule, levenberg_marquardt
@@ -78,7 +78,7 @@ class PSOM:
         self.m = len(self.axes)
         self.d = self.weights.shape[-1]
         self.shape = self.weights.shape[:-1]
-        self._bw = [barycentric_weights(a) for a in self.axes]
+        self._bw = [_axis_weights(a, i) for i, a in enumerate(self.axes)]
         self._node_s = grid_points(self.axes).reshape(-1, self.m)
         self._node_idx = np.stack(np.unravel_index(np.arange(int(np.prod(self.shape))), self.shape), axis=-1)
         self._a_lo = np.array([a[0] for a in self.axes])
@@ -145,7 +145,7 @@ class PSOM:
         return H[0] if single else H
 
     def _basis(self, s, derivative=True):
-        per_axis = [lagrange_basis(self.axes[i], s[:, i], self._bw[i], derivative=derivative) for i in range(self.m)]
+        per_axis = [_lagrange_basis(self.axes[i], s[:, i], self._bw[i], derivative=derivative) for i in range(self.m)]
         if not derivative:
             per_axis = [(l, None) for l in per_axis]
         return tensor_basis(per_axis, derivative=derivative)
@@ -646,7 +646,7 @@ class LocalPSOM(PSOM):
         return start
 
     def _local(self, s, start, derivative=True, cols=None):
-        per_axis = [lagrange_basis(self._win_nodes[i][start[:, i]], s[:, i], self._win_bw[i][start[:, i]], derivative)
+        per_axis = [_lagrange_basis(self._win_nodes[i][start[:, i]], s[:, i], self._win_bw[i][start[:, i]], derivative)
                     for i in range(self.m)]
         if not derivative:
             per_axis = [(l, None) for l in per_axis]
@@ -781,6 +781,15 @@ def _validate_weights(weights, axes):
     if not np.all(np.isfinite(W)):
         raise ValueError("weights holds non-finite values")
     return W.copy()
+
+
+def _axis_weights(a, i):
+    """The barycentric weights of axis ``i``, or a ValueError naming ``axes[i]``."""
+    try:
+        return barycentric_weights(a)
+    except ValueError:
+        raise ValueError(f"axes[{i}] spans {a[-1] - a[0]:g} over {a.size} nodes: the products of its node "
+                         "differences leave float range; give it in other units") from None
 
 
 def _non_negative(v, name):

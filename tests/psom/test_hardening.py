@@ -1,5 +1,7 @@
 """Regression tests of the review: bad input named in one line, edge cases of the search, persistence."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -114,6 +116,29 @@ def test_node_helpers_name_lo_hi_and_refuse_coinciding_nodes():
 def test_barycentric_weights_refuse_repeated_nodes():
     with pytest.raises(ValueError, match="distinct"):
         psom.barycentric_weights([0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("span", [1e200, 1e-200])
+def test_an_axis_out_of_float_range_is_named(span):
+    # the products of the node differences overflow (or underflow): the error
+    # named "nodes", which the caller never passed, after a RuntimeWarning
+    axes = [np.linspace(0, span, 3), np.linspace(0, 1, 2)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=r"axes\[0\] spans"):
+            psom.PSOM(axes, np.zeros((3, 2, 1)))
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    (dict(nodes="abc", s=0.5), TypeError, "nodes must be an array of numbers"),
+    (dict(nodes=[0, 1, 2], s=[[0.5]]), ValueError, r"s must be a scalar or have shape \(B,\)"),
+    (dict(nodes=[[0, 1, 2]] * 3, s=[0.5, 0.6]), ValueError, r"nodes must have shape \(n,\) or \(2, n\)"),
+    (dict(nodes=[0, 1, 2], s=0.5, weights=[1, 2]), ValueError, "weights must have the shape of nodes"),
+])
+def test_lagrange_basis_names_its_arguments(kwargs, error, match):
+    # numpy's broadcasting or conversion errors came through instead
+    with pytest.raises(error, match=match):
+        psom.lagrange_basis(**kwargs)
 
 
 # -- learning --------------------------------------------------------------------
