@@ -38,16 +38,44 @@ class PSOM:
     ----------
     m : int, manifold dimension
     d : int, embedding dimension
-    axes : tuple of m arrays
-    weights : (n_1, ..., n_m, d) array
+    axes : tuple of m arrays, read-only
+    weights : (n_1, ..., n_m, d) array, read-only; assign a new array to
+        change the reference vectors (what is derived from them follows)
     shape : tuple, ``(n_1, ..., n_m)``
     """
 
     def __init__(self, axes, weights, margin=0.1):
-        self.axes = validate_axes(axes)
-        self.weights = _validate_weights(weights, self.axes)
-        self.margin = _validate_margin(margin)
+        self._axes = tuple(_read_only(a) for a in validate_axes(axes))
+        self._weights = _read_only(_validate_weights(weights, self._axes))
+        self.margin = margin
         self._prepare()
+
+    # The network's state is derived from axes and weights: edited in place
+    # (or weights replaced without a refresh) the manifold, the search and
+    # basis() @ weights disagreed without a word.
+    @property
+    def axes(self):
+        """tuple of m (n_i,) read-only arrays: the node coordinates per axis."""
+        return self._axes
+
+    @property
+    def weights(self):
+        """(n_1, ..., n_m, d) read-only array: the reference vectors; assigning one re-derives the network."""
+        return self._weights
+
+    @weights.setter
+    def weights(self, value):
+        self._weights = _read_only(_validate_weights(value, self._axes))
+        self._weights_changed()
+
+    @property
+    def margin(self):
+        """float >= 0: the search box's margin, a fraction of each axis' span."""
+        return self._margin
+
+    @margin.setter
+    def margin(self, value):
+        self._margin = _validate_margin(value)
 
     # -- construction -----------------------------------------------------
 
@@ -76,7 +104,6 @@ class PSOM:
 
     def _prepare(self):
         self.m = len(self.axes)
-        self.d = self.weights.shape[-1]
         self.shape = self.weights.shape[:-1]
         self._bw = [_axis_weights(a, i) for i, a in enumerate(self.axes)]
         self._node_s = grid_points(self.axes).reshape(-1, self.m)
@@ -87,6 +114,7 @@ class PSOM:
 
     def _weights_changed(self):
         """Refresh what is derived from the weights (after construction or learning)."""
+        self.d = self.weights.shape[-1]
         self._W = self.weights.reshape(-1, self.d)
         # weights with d first, last grid axis last: the layout contract_grid wants
         self._WT = np.moveaxis(self.weights, -1, 0).reshape(-1, self.shape[-1]).copy()
@@ -519,7 +547,6 @@ class PSOM:
             H = self.basis(res.s)
             W += epsilon * H[:, None] * (xi - H @ W)[None, :]
             self.weights = W.reshape(self.weights.shape)
-            self._weights_changed()
         return self
 
     # -- persistence -------------------------------------------------------
@@ -607,22 +634,34 @@ class LocalPSOM(PSOM):
     _engine = "numpy"
 
     def __init__(self, axes, weights, window=3, margin=0.1, max_shifts=4):
-        self.window = window
+        self._window = window
         self.max_shifts = max_shifts
         super().__init__(axes, weights, margin=margin)
+
+    @property
+    def window(self):
+        """int: nodes per axis of the sub-grid (fixed; another window is another network)."""
+        return self._window
+
+    @property
+    def max_shifts(self):
+        """int >= 0: how often the window may move per trial."""
+        return self._max_shifts
+
+    @max_shifts.setter
+    def max_shifts(self, ms):
+        if isinstance(ms, bool) or not isinstance(ms, (int, np.integer)) or ms < 0:
+            raise ValueError(f"max_shifts must be a non-negative integer, got {ms!r}")
+        self._max_shifts = int(ms)
 
     def _prepare(self):
         super()._prepare()
         k = self.window
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 2:
             raise ValueError(f"window must be an integer >= 2, got {k!r}")
-        ms = self.max_shifts
-        if isinstance(ms, bool) or not isinstance(ms, (int, np.integer)) or ms < 0:
-            raise ValueError(f"max_shifts must be a non-negative integer, got {ms!r}")
-        self.max_shifts = int(ms)
         if k > min(self.shape):
             raise ValueError(f"window={k} exceeds the grid's {min(self.shape)} nodes on its smallest axis")
-        self.window = int(k)
+        self._window = int(k)
         # every window's local node coordinates and barycentric weights, per axis
         self._win_nodes = [np.lib.stride_tricks.sliding_window_view(a, k) for a in self.axes]
         self._win_bw = [barycentric_weights(wn) for wn in self._win_nodes]
@@ -781,6 +820,12 @@ def _validate_weights(weights, axes):
     if not np.all(np.isfinite(W)):
         raise ValueError("weights holds non-finite values")
     return W.copy()
+
+
+def _read_only(a):
+    """``a`` (an array this network owns) locked against writes."""
+    a.flags.writeable = False
+    return a
 
 
 def _axis_weights(a, i):

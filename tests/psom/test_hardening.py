@@ -330,3 +330,38 @@ def test_saved_files_get_the_mode_of_a_plain_open(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert stat.S_IMODE(os.stat(tmp_path / "net.npz").st_mode) == 0o666 & ~umask
+
+
+def test_weights_and_axes_cannot_go_stale(net):
+    # weights and axes are documented attributes; an in-place edit, or
+    # assigning new weights, left the manifold and the search on the old ones
+    # while basis(s) @ weights used the new: two answers without a word
+    s = np.array([0.3, 0.6])
+    with pytest.raises(ValueError, match="read-only"):
+        net.weights[..., 2] *= 2
+    with pytest.raises(ValueError, match="read-only"):
+        net.axes[0][0] = -5.0
+    with pytest.raises(AttributeError):
+        net.axes = AX
+    net.weights = net.weights * 3  # assigning re-derives the network
+    ref = net.basis(s) @ net.weights.reshape(-1, net.d)
+    np.testing.assert_allclose(ref, 3 * _map(s[None])[0], atol=0.05)  # the 4x3 grid's own error
+    np.testing.assert_allclose(net.manifold(s), ref, atol=1e-12)
+    for engine in net.engines:
+        net.engine = engine
+        np.testing.assert_allclose(net.complete(np.r_[ref[:2], np.nan, np.nan], [1, 1, 0, 0]).x, ref, atol=1e-9)
+    with pytest.raises(ValueError, match="weights must have shape"):
+        net.weights = np.zeros((3, 3, 1))
+    with pytest.raises(TypeError, match="margin"):
+        net.margin = "0.2"
+
+
+def test_local_psom_window_is_fixed_and_max_shifts_checked():
+    loc = psom.LocalPSOM.from_function(AX, _map, window=2)
+    with pytest.raises(AttributeError):
+        loc.window = 3  # the windows' nodes and offsets are built for 2
+    with pytest.raises(ValueError, match="max_shifts"):
+        loc.max_shifts = -1
+    loc.weights = loc.weights + 1.0
+    s = np.array([[0.3, 0.6], [0.8, 0.1]])
+    np.testing.assert_allclose(loc.manifold(s), loc.basis(s) @ loc.weights.reshape(-1, loc.d), atol=1e-12)
