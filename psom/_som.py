@@ -169,7 +169,11 @@ class SOM:
         W = self.weights_.reshape(-1, X.shape[1])
         if X.shape[0] != W.shape[0]:
             raise ValueError(f"X must hold exactly one sample per node ({W.shape[0]}), got {X.shape[0]}")
-        cost = ((W[:, None, :] - X[None, :, :]) ** 2).sum(-1)
+        # summed one component at a time: the (N, N, d) differences of a 4^6
+        # grid in 12-D took 1.6 GB; the (N, N) cost alone is what is needed
+        cost = np.zeros((W.shape[0], X.shape[0]))
+        for c in range(X.shape[1]):
+            cost += (W[:, c, None] - X[None, :, c]) ** 2
         rows, cols = linear_sum_assignment(cost)
         out = np.empty_like(W)
         out[rows] = X[cols]

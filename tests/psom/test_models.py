@@ -160,3 +160,20 @@ def test_engines_agree_where_nodes_tie_on_the_inputs(shape, per_query_p):
     res = net.complete(x, p)
     np.testing.assert_allclose(res.s, compiled.s, rtol=0, atol=1e-9)
     assert np.abs(res.x[:, 4:6] - r[:, 4:6]).max() < 1e-9
+
+
+def test_som_order_on_a_big_grid_holds_only_the_cost_matrix():
+    # order() formed the (N, N, d) differences of nodes and samples: 1.6 GB
+    # for a 4^6 grid in 12-D; here a 4^5 grid in 10-D (84 MB before)
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial.distance import cdist
+
+    g = psom.grid_points([psom.chebyshev_nodes(4, 0.0, 1.0)] * 5).reshape(-1, 5)
+    X = np.c_[g, np.sin(g)][np.random.default_rng(0).permutation(len(g))]
+    som = psom.SOM((4,) * 5, n_epochs=10).fit(X)
+    out = []
+    peak = _peak_bytes(lambda: out.append(som.order(X)))
+    assert peak < 3 * len(g) ** 2 * 8
+    W = som.weights_.reshape(-1, 10)
+    rows, cols = linear_sum_assignment(cdist(W, X, "sqeuclidean"))
+    np.testing.assert_array_equal(out[0].reshape(-1, 10)[rows], X[cols])
