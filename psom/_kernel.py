@@ -272,7 +272,7 @@ def _complete_grid(nodes, counts, bw, Wt, Wn, x, P, table, use_table, s0, use_s0
                                   m, counts, nodes, bw, Wt, L, DL, V, D, V2, D2)
             out_iter[b] += nit
             out_trials[b] += 1
-            if cost < best_cost:
+            if cost < best_cost or out_trials[b] == 1:  # the first trial counts even at cost inf
                 best_cost = cost
                 best_conv = conv
                 for i in range(m):

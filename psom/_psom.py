@@ -269,7 +269,10 @@ class PSOM:
             # t uses row t, so max_iter = T - 1 still ends on row T - 2):
             # report the cost under the final weights, as documented
             cost = ((w - x2) ** 2) @ schedule[-1]
-        res = CompletionResult(w, best_s, cost, out[2], outside, out[3], out[4])
+        # a cost that overflowed (inputs near 1e155 and beyond): no converged
+        # answer, and a query beyond the trained region by any measure
+        finite = np.isfinite(cost)
+        res = CompletionResult(w, best_s, cost, out[2] & finite, outside | ~finite, out[3], out[4])
         return res._squeeze() if single else res
 
     #: queries per block of the numpy search: keeps a block's temporaries in cache (fewer on a big grid)
@@ -357,7 +360,9 @@ class PSOM:
                 s = s.T
                 n_iter[idx] += nit
                 n_trials[idx] += 1
-                better = cost < best_cost[idx]
+                # the first trial always counts: with a cost that overflows to inf none
+                # is better, and s* stayed at zero, possibly outside the box
+                better = (cost < best_cost[idx]) | (n_trials[idx] == 1)
                 bi = idx[better]
                 best_s[bi], best_cost[bi], best_conv[bi] = s[better], cost[better], conv[better]
             todo = todo[best_cost[todo] > threshold[todo]]

@@ -36,7 +36,8 @@ class CompletionResult:
     outside : () or (B,) bool
         ``s*`` left the node range on some axis (extrapolation: be suspicious),
         or, with a search box no wider than the node range (``margin=0``),
-        is held on its border while the cost still pulls outwards.
+        is held on its border while the cost still pulls outwards; also set
+        (with ``converged`` false) where the cost overflowed to inf.
     n_iter : () or (B,) int
         Levenberg-Marquardt iterations spent, summed over all trials.
     n_trials : () or (B,) int

@@ -365,3 +365,18 @@ def test_local_psom_window_is_fixed_and_max_shifts_checked():
     loc.weights = loc.weights + 1.0
     s = np.array([[0.3, 0.6], [0.8, 0.1]])
     np.testing.assert_allclose(loc.manifold(s), loc.basis(s) @ loc.weights.reshape(-1, loc.d), atol=1e-12)
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_a_query_whose_cost_overflows_keeps_s_in_the_box_and_is_flagged(engine):
+    # at cost inf no trial was "better" than the initial inf: s* stayed at
+    # zero, outside this box (axes from 1 to 2), and x was read off there
+    axes = [psom.chebyshev_nodes(5, 1.0, 2.0)] * 2
+    net = psom.PSOM.from_function(axes, lambda s: np.c_[s, s[:, 0] * s[:, 1]])
+    net.engine = engine
+    with np.errstate(over="ignore", invalid="ignore"):
+        res = net.complete([[np.nan, np.nan, 1e200], [np.nan, np.nan, 2.0]], [0, 0, 1])
+    lo, hi = net.box
+    assert np.all((res.s >= lo) & (res.s <= hi))
+    assert np.isinf(res.cost[0]) and not res.converged[0] and res.outside[0]
+    assert res.converged[1] and not res.outside[1] and res.x[1, 0] * res.x[1, 1] == pytest.approx(2.0, abs=1e-9)
