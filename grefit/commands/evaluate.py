@@ -90,10 +90,10 @@ def run(args):
     if args.refine and args.mono:
         raise UsageError("--refine refines stereo measurements; it does not apply with --mono")
     if args.postures:
+        angles = load_postures_json(args.postures, hand)  # first: a bad file is one error line, no note before it
         if args.n is not None:  # the file decides; say so rather than drop the option silently
             print(f"grefit evaluate: note: --n {args.n} is ignored: every posture of {args.postures} is evaluated",
                   file=sys.stderr)
-        angles = load_postures_json(args.postures, hand)
     else:
         args.n = 1000 if args.n is None else args.n
         if args.n <= 0:

@@ -318,3 +318,13 @@ def test_a_rig_of_absurd_size_is_a_one_line_error(tmp_path, capsys, monkeypatch,
         rc, cap = run(argv, capsys)
         assert rc == 2 and one_line_error(cap, command) and "larger than this OpenGL can render" in cap.err, cap.err
     assert not (tmp_path / "o").exists() and not (tmp_path / "v.mp4").exists() and not (tmp_path / "p").exists()
+
+
+@pytest.mark.parametrize("content", [None, "[]", "not json"])
+def test_evaluate_bad_postures_file_with_n_is_one_line(tmp_path, capsys, content):
+    # the note that --n is ignored came before the file was read: two lines for one mistake
+    path = tmp_path / "postures.json"
+    if content is not None:
+        path.write_text(content)
+    rc, cap = run(["evaluate", "--n", "2", "--postures", str(path), "--json", "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, "evaluate") and cap.out == ""
