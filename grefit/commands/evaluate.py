@@ -84,21 +84,22 @@ def run(args):
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
     if not args.mono:
         check_stereo_rig(rig, args.rig)
-    note_detector_size(rig, args.detector)
     if args.refine < 0:
         raise UsageError(f"--refine must not be negative, got {args.refine}")
     if args.refine and args.mono:
         raise UsageError("--refine refines stereo measurements; it does not apply with --mono")
     if args.postures:
-        angles = load_postures_json(args.postures, hand)  # first: a bad file is one error line, no note before it
-        if args.n is not None:  # the file decides; say so rather than drop the option silently
-            print(f"grefit evaluate: note: --n {args.n} is ignored: every posture of {args.postures} is evaluated",
-                  file=sys.stderr)
+        angles = load_postures_json(args.postures, hand)
     else:
         args.n = 1000 if args.n is None else args.n
         if args.n <= 0:
             raise UsageError(f"--n must be positive, got {args.n}")
         angles = random_test_postures(args.n, args.seed, hand, mono=args.mono)
+    # notes only once every check passed: a user's mistake stays one line on stderr
+    note_detector_size(rig, args.detector)
+    if args.postures and args.n is not None:  # the file decides; say so rather than drop the option silently
+        print(f"grefit evaluate: note: --n {args.n} is ignored: every posture of {args.postures} is evaluated",
+              file=sys.stderr)
     style = RenderStyle(background=args.background, seed=args.seed)
     try:
         summary = evaluate_postures(np.asarray(angles), rig, palm, detector=args.detector, mono=args.mono,

@@ -109,14 +109,9 @@ def prepare(args):
         raise UsageError("--side-by-side takes one video file, not two")
     if not args.side_by_side and not args.right and not args.mono:
         raise UsageError("need LEFT.mp4 RIGHT.mp4 (or one file with --side-by-side, or --mono for the left view alone)")
-    if args.mono and (args.right or args.side_by_side):
-        # said, not silent: the user may have expected the right view to count
-        print(f"note: --mono uses the left view alone; {'the right half of ' + args.left if args.side_by_side else args.right}"
-              " is not read", file=sys.stderr)
     rig = load_rig(args.rig)
     if not args.mono:
         check_stereo_rig(rig, args.rig)
-    note_detector_size(rig, None if args.labels else args.detector)
     palm = load_palm_pose(args.palm)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -137,6 +132,12 @@ def prepare(args):
             raise UsageError(f"{q} is a folder")
         if q.exists() and not args.force:
             raise UsageError(f"{q} exists (use --force to overwrite)")
+    # notes only once every check passed: a user's mistake stays one line on stderr
+    note_detector_size(rig, None if args.labels else args.detector)
+    if args.mono and (args.right or args.side_by_side):
+        # said, not silent: the user may have expected the right view to count
+        print(f"note: --mono uses the left view alone; {'the right half of ' + args.left if args.side_by_side else args.right}"
+              " is not read", file=sys.stderr)
     inputs = [args.left] + ([args.right] if args.right else [])
     key = {
         "format": PARTIAL_FORMAT,

@@ -328,3 +328,23 @@ def test_evaluate_bad_postures_file_with_n_is_one_line(tmp_path, capsys, content
         path.write_text(content)
     rc, cap = run(["evaluate", "--n", "2", "--postures", str(path), "--json", "--quiet"], capsys)
     assert rc == 2 and one_line_error(cap, "evaluate") and cap.out == ""
+
+
+
+@pytest.mark.parametrize("command, case", [("process", "mono, missing rig"), ("process", "frames not the rig's size"),
+                                           ("evaluate", "--n 0")])
+def test_notes_wait_until_the_inputs_passed_their_checks(tmp_path, capsys, command, case):
+    # the --mono and detector-size notes came before later checks: a mistake gave a note and the error
+    r = default_rig()
+    K = np.array(r.K1, float)
+    K[:2] *= 1.25
+    big = write_rig(tmp_path / "big.yaml", K1=K, K2=K, image_size=(800, 600))  # noted: not the trained 640x480
+    write_frames(tmp_path / "l.mp4", 2)
+    write_frames(tmp_path / "r.mp4", 2)
+    l, r_ = str(tmp_path / "l.mp4"), str(tmp_path / "r.mp4")
+    args = {"mono, missing rig": [l, r_, "--mono", "--rig", str(tmp_path / "missing.yaml")],
+            "frames not the rig's size": [l, r_, "--rig", str(big)],   # 640x480 frames, an 800x600 rig
+            "--n 0": ["--n", "0", "--rig", str(big)]}[case]
+    extra = ["--out", str(tmp_path / "out")] if command == "process" else []
+    rc, cap = run([command, *args, *extra, "--quiet"], capsys)
+    assert rc == 2 and one_line_error(cap, command), cap.err
