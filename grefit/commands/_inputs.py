@@ -196,8 +196,6 @@ def load_angles_csv(path, hand=None):
     if missing:  # a misspelt joint shows as both: name the unknown columns beside the missing ones
         also = f" (unknown column(s): {', '.join(unknown)})" if unknown else ""
         raise UsageError(f"{path}: missing column(s): {', '.join(missing)}{also}")
-    if unknown:  # every joint is there: other columns (a time, a label) are left alone
-        print(f"note: {path}: ignoring column(s) {', '.join(unknown)}", file=sys.stderr)
     if not rows:
         raise UsageError(f"{path}: no rows")
     frames, angles = [], np.zeros((len(rows), N_JOINTS))
@@ -224,6 +222,8 @@ def load_angles_csv(path, hand=None):
     repeated = frames[1:][np.diff(frames) == 0]
     if repeated.size:
         raise UsageError(f"{path}: frame {int(repeated[0])} appears more than once")
+    if unknown:  # every joint is there: other columns (a time, a label) are left alone; noted once the rows passed
+        print(f"note: {path}: ignoring column(s) {', '.join(unknown)}", file=sys.stderr)
     return frames, angles[order]
 
 

@@ -55,8 +55,8 @@ def run(args):
     if not out.parent.is_dir():
         raise UsageError(f"folder does not exist: {out.parent}")
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
-    _, angles = load_angles_csv(args.angles, hand)
     check_writable([out], args.force)
+    _, angles = load_angles_csv(args.angles, hand)  # last of the checks: it may note columns it ignores
     try:
         renderer = Renderer(*rig.image_size, hand=hand)
     except (RenderError, ValueError) as e:  # no EGL, or views larger than this OpenGL renders

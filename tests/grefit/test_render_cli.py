@@ -82,3 +82,18 @@ def test_render_refuses_a_ragged_row(tmp_path, capsys, row, n):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and f"row 3: {n} values for the 21 columns of the header" in err, err
     assert not (tmp_path / "o.mp4").exists()
+
+
+@pytest.mark.parametrize("mistake", ["out exists", "no rows", "non-numeric"])
+def test_render_a_mistake_beside_an_ignored_column_is_one_line(tmp_path, capsys, mistake):
+    # the "ignoring column(s)" note came before the rows' and the output's checks: a note and the error
+    header = ("frame",) + JOINT_NAMES + ("time_s",)
+    rows = {"out exists": [[0, *np.zeros(20), 0.0]], "no rows": [],
+            "non-numeric": [[0, *np.zeros(19), "x", 0.0]]}[mistake]
+    write_csv(tmp_path / "a.csv", rows, header=header)
+    out = tmp_path / "o.mp4"
+    if mistake == "out exists":
+        out.write_bytes(b"mine")
+    rc = main(["render", str(tmp_path / "a.csv"), "--out", str(out)])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("grefit render: error:"), lines
