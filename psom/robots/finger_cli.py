@@ -30,8 +30,8 @@ def add_arguments(parser):
     parser.add_argument("--test", choices=("grid", "random"), default=None,
                         help="test set: the 10x10x10 joint-grid 'banana' or random reachable positions "
                              "(default grid; with --compare both)")
-    parser.add_argument("--points", type=int, default=500, help="random test positions (default 500)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random test set (default 0)")
+    parser.add_argument("--points", type=int, default=None, help="random test positions (default 500)")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the random test set (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--figure", metavar="PNG", default=None,
                         help="write the back-transformed test set in theta, c and r (Fig. 7c-e)")
@@ -70,9 +70,16 @@ def _check(args):
             raise UsageError(f"--local must lie in 2..n (n={args.n}), got {args.local}")
         if args.figure is not None:
             check_figure(args.figure, args.force)
+    # the random test set's options mean nothing to the grid test set alone: say so (after every check)
+    ignored = [f"--{k}" for k in ("points", "seed") if getattr(args, k) is not None]
+    args.points = 500 if args.points is None else args.points
+    args.seed = 0 if args.seed is None else args.seed
     check_seed(args.seed)
     if not 1 <= args.points <= 100_000:
         raise UsageError(f"--points must lie in 1..100000, got {args.points}")
+    if ignored and (args.test or ("random" if args.compare else "grid")) == "grid":
+        print(f"note: {' and '.join(ignored)} set the random test set; ignored with the grid test set",
+              file=sys.stderr)
 
 
 def run(args):

@@ -154,3 +154,16 @@ def test_figure_in_an_unwritable_folder_is_refused_up_front(command, tmp_path, c
     assert main([command, "--figure", target, "--json"]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"psom {command}: error: --figure") and "writable" in err and err.count("\n") == 1
+
+
+def test_random_set_options_with_the_grid_set_are_noted(capsys):
+    # --points / --seed shape the random test set only: with the grid set they change nothing, and say so
+    base = _json(capsys, ["finger", "--n", "2", "--json"])
+    assert main(["finger", "--n", "2", "--points", "7", "--seed", "3", "--json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert "--points and --seed" in captured.err and "ignored" in captured.err
+    assert (out["test_points"], out["mean_error_mm"]) == (base["test_points"], base["mean_error_mm"])
+    assert main(["finger", "--n", "2", "--test", "random", "--points", "7", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and json.loads(captured.out)["test_points"] == 7
