@@ -715,6 +715,9 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
     net = build_psom(5, nodes)
     build_s = time.perf_counter() - t0
     path = elliptical_path(n_points)
+    # untimed: the first search pays the core's one-off start-up (compiled engine), which the first
+    # mode's ms_per_point counted (4 ms against 0.35 for the rest)
+    track_psom(net, path[:1])
     goals = {m: mode_goal(m, joint, angle_deg) for m in MODES}
     solutions = self_motion(path)
     optima = {m: goal_optimum(path, g, solutions=solutions) for m, g in goals.items() if g is not None}
