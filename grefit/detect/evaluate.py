@@ -10,8 +10,9 @@ Per detector:
 
 * pixel errors (mean, median, 95th percentile, max) over the visible tips
   that the detector reports (hand found, confidence >= 0.5);
-* ``miss_rate``: visible tips it does not report;
-* ``false_tip_rate``: hidden or out-of-image tips it reports as visible;
+* ``miss_rate``: visible tips it does not report (None without visible tips);
+* ``false_tip_rate``: hidden or out-of-image tips it reports as visible (None
+  without such tips);
 * ``hand_accuracy``: hand / no-hand decisions that are right;
 * ``ms_per_frame``: wall time of ``detect`` on one frame (batch 1, median of
   the frames, at least :data:`MIN_TIMED_CALLS` calls after a warm-up), and
@@ -134,13 +135,18 @@ def evaluate_detector(name, detector, images, tips, visible, hand):
         "median_px": stat(np.median),
         "p95_px": stat(lambda a: np.percentile(a, 95)),
         "max_px": stat(np.max),
-        "miss_rate": round(float((vis & ~rep).sum() / max(n_vis, 1)), 4),
-        "false_tip_rate": round(float((hidden & rep).sum() / max(int(hidden.sum()), 1)), 4),
+        "miss_rate": _rate((vis & ~rep).sum(), n_vis),
+        "false_tip_rate": _rate((hidden & rep).sum(), hidden.sum()),
         "hand_accuracy": round(float((det.hand == hand).mean()), 4),
         "ms_per_frame": round(ms1, 3),
         "ms_per_frame_batch16": None if ms16 is None else round(ms16, 3),
         "n_visible_tips": n_vis,
     }
+
+
+def _rate(count, total):
+    """``count / total`` to 4 places; None where ``total`` is 0 (no tip of that kind: the rate is undefined, not 0)."""
+    return round(float(count) / int(total), 4) if total else None
 
 
 def evaluate(detectors, n=200, seed=EVAL_SEED, progress=False):

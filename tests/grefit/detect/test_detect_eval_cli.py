@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from grefit.cli import main
@@ -39,3 +40,27 @@ def test_detect_eval_shows_progress_unless_quiet(capsys):
 def test_detect_eval_bad_input_is_exit_2(capsys, argv, message):
     assert main(["detect-eval", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+class _Fixed:
+    """A detector that reports the same five tips in every frame (a hand, confidence 1)."""
+
+    def detect(self, images):
+        from grefit.detect.common import Detections
+
+        b = len(images)
+        return Detections(np.tile([[10.0, 20.0]], (b, 5, 1)), np.ones((b, 5)), np.ones(b, bool))
+
+
+def test_rates_without_the_tips_they_count_are_undefined():
+    from grefit.detect.evaluate import evaluate_detector
+
+    images = np.zeros((3, 8, 8, 3), np.uint8)
+    tips = np.tile([[11.0, 20.0]], (3, 5, 1))
+    hand = np.ones(3, bool)
+    all_visible = evaluate_detector("fixed", _Fixed(), images, tips, np.ones((3, 5), bool), hand)
+    assert all_visible["false_tip_rate"] is None  # no hidden tip to report falsely
+    assert (all_visible["miss_rate"], all_visible["mean_px"]) == (0.0, 1.0)
+    none_visible = evaluate_detector("fixed", _Fixed(), images, tips, np.zeros((3, 5), bool), hand)
+    assert none_visible["miss_rate"] is None and none_visible["mean_px"] is None
+    assert none_visible["false_tip_rate"] == 1.0  # all 15 hidden tips reported
