@@ -128,6 +128,7 @@ def prepare(args):
     if reader.size != tuple(rig.image_size):
         raise UsageError(f"the video frames are {reader.size[0]}x{reader.size[1]} but the rig is calibrated for "
                          f"{rig.image_size[0]}x{rig.image_size[1]}")
+    labels = _load_labels(args, reader)
     outputs = list(OUTPUTS) + ([VIDEO] if args.render else [])
     # without --render an earlier run's reconstruction.mp4 would be left beside
     # angles it does not show: it counts as an output too (removed with --force)
@@ -150,6 +151,8 @@ def prepare(args):
         "right_check": not args.no_right_check,
         "stereo": "mono" if args.mono else args.stereo,
         "hand_length_mm": hand.hand_length_mm,
+        # the labels stand in for the detector: a resumed run must not mix another file's frames in
+        "labels": _file_key(args.labels) if labels is not None else None,
     }
     return rig, palm, reader, out, outputs, key
 
@@ -172,6 +175,8 @@ class Checkpoint:
             return False
         if isinstance(stored, dict):  # a run checkpointed before --hand-length existed used the default hand
             stored.setdefault("hand_length_mm", DEFAULT_HAND_LENGTH_MM)
+            if stored.get("detector") != "labels":  # before the labels file was keyed: no labels, nothing to key
+                stored.setdefault("labels", None)
         return stored == self.key
 
     def exists(self):
@@ -371,10 +376,7 @@ def run(args):
         pipe.tracker.set_state(state)
     start = 0 if resumed is None else int(resumed["frames"][-1]) + 1
     if args.labels:
-        try:
-            pipe.detector = LabelsDetector(args.labels, start=start)
-        except ValueError as e:
-            raise UsageError(str(e)) from None
+        pipe.detector = LabelsDetector(args.labels, start=start)  # read and checked in prepare()
         _note_labels_hand(args, pipe.detector, hand)
     if resumed is not None and not args.quiet:
         print(f"resuming at frame {start} ({ckpt.dir})")
@@ -468,6 +470,27 @@ def run(args):
     if not args.quiet:
         print(f"wrote {len(all_rows['frames'])} frames to {out}/ ({', '.join(summary['outputs'])})")
     return 0
+
+
+def _load_labels(args, reader):
+    """The ``--labels`` file as a LabelsDetector (None without one), checked against the video's length.
+
+    Read in :func:`prepare`, before the output folder and its checkpoint are
+    made: a missing, malformed or short labels file is refused with nothing
+    written.
+    """
+    if not args.labels:
+        return None
+    from ..pipeline import LabelsDetector
+
+    try:
+        labels = LabelsDetector(args.labels)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    n = len(labels.xy)
+    if n < reader.n_frames:  # n_frames is -1 where the container announces no length: checked as it runs
+        raise UsageError(f"{args.labels}: the labels hold {n} frames, the video has {reader.n_frames}")
+    return labels
 
 
 def _note_labels_hand(args, labels, hand):

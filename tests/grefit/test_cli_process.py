@@ -320,3 +320,46 @@ def test_evaluate_json_keys_and_bad_input(tmp_path, capsys):
     (tmp_path / "p.json").write_text("[{\"index_pip_flex\": 500}]")
     rc, cap = run(["evaluate", "--postures", str(tmp_path / "p.json"), "--detector", "oracle"], capsys)
     assert rc == 2 and "outside its limits" in cap.err
+
+
+def test_a_run_resumed_with_other_labels_does_not_mix_them_in(clip, tmp_path, capsys, monkeypatch):
+    # found by hand: an interrupted --labels run, resumed with another labels file, kept the first file's frames
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    doc = json.loads((clip / "labels.json").read_text())
+    for f in doc["frames"]:  # other tips: every pixel 3 px to the left in both views
+        f["pixels_left"] = (np.asarray(f["pixels_left"]) - [3.0, 0.0]).tolist()
+        f["pixels_right"] = (np.asarray(f["pixels_right"]) - [3.0, 0.0]).tolist()
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(doc))
+    ref = tmp_path / "ref"
+    assert run(process_args(clip, ref, "--batch", "4", "--labels", str(other)), capsys)[0] == 0
+    detect = pipeline_mod.LabelsDetector.detect
+
+    def interrupted(self, images):
+        if self.i >= 8:
+            raise KeyboardInterrupt
+        return detect(self, images)
+
+    out = tmp_path / "run"
+    monkeypatch.setattr(pipeline_mod.LabelsDetector, "detect", interrupted)
+    assert run(process_args(clip, out, "--batch", "4", "--labels", str(clip / "labels.json")), capsys)[0] == 130
+    monkeypatch.setattr(pipeline_mod.LabelsDetector, "detect", detect)
+    rc, cap = run(process_args(clip, out, "--batch", "4", "--labels", str(other)), capsys)
+    assert rc == 2 and "interrupted run of other inputs" in cap.err and not (out / "angles.csv").exists()
+    assert run(process_args(clip, out, "--batch", "4", "--labels", str(other), "--force"), capsys)[0] == 0
+    assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
+
+
+@pytest.mark.parametrize("case", ["missing", "junk", "short"])
+def test_a_bad_labels_file_is_refused_before_anything_is_written(clip, tmp_path, capsys, case):
+    path = tmp_path / "labels.json"
+    if case == "junk":
+        path.write_text("not json")
+    elif case == "short":
+        path.write_text(json.dumps({"frames": json.loads((clip / "labels.json").read_text())["frames"][:N - 1]}))
+    out = tmp_path / "o"
+    rc, cap = run(process_args(clip, out, "--labels", str(path)), capsys)
+    assert rc == 2 and len(cap.err.strip().splitlines()) == 1 and str(path) in cap.err
+    if case == "short":
+        assert f"the labels hold {N - 1} frames, the video has {N}" in cap.err
+    assert not out.exists()  # no output folder, no checkpoint in it
