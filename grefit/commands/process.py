@@ -450,6 +450,7 @@ def run(args):
     if not rows["frames"]:
         raise UsageError("the video holds no frames")
     all_rows = {k: np.concatenate(v) for k, v in rows.items()}
+    _note_nothing_measured(args, all_rows)
     extra = []
     if args.render:
         vid = ckpt.dir / VIDEO
@@ -491,6 +492,21 @@ def _load_labels(args, reader):
     if n < reader.n_frames:  # n_frames is -1 where the container announces no length: checked as it runs
         raise UsageError(f"{args.labels}: the labels hold {n} frames, the video has {reader.n_frames}")
     return labels
+
+
+def _note_nothing_measured(args, rows):
+    """A note on stderr where the hand was seen but no fingertip measured in any frame of a stereo run.
+
+    Every row is then flagged (``found = 0``) and the angles are the rest
+    posture's: what the views swapped, or one view given twice, give (their
+    disparities are negative or zero, outside the working depth range).
+    """
+    seen = rows["hand"]
+    if args.mono or not seen.any() or rows["found"][seen].any():
+        return
+    views = "the halves of the side-by-side video" if args.side_by_side else f"{args.left} and {args.right}"
+    print(f"note: the hand was seen in {int(seen.sum())} frame(s) but no fingertip was measured in stereo in any: "
+          f"are {views} the rig's left and right views, in that order, and two different views?", file=sys.stderr)
 
 
 def _note_labels_hand(args, labels, hand):

@@ -363,3 +363,27 @@ def test_a_bad_labels_file_is_refused_before_anything_is_written(clip, tmp_path,
     if case == "short":
         assert f"the labels hold {N - 1} frames, the video has {N}" in cap.err
     assert not out.exists()  # no output folder, no checkpoint in it
+
+
+class SwappedViews(LabelDetector):
+    """The clip's tips as the views swapped would show them: the right view's pixels in the left image."""
+
+    def __init__(self, labels_path, **kw):
+        super().__init__(labels_path, **kw)
+        self.xy, self.xy_right = self.xy_right, self.xy
+        self.vis, self.vis_right = self.vis_right, self.vis
+
+
+def test_a_stereo_run_that_measures_nothing_says_so(clip, tmp_path, capsys, monkeypatch, use_labels):
+    # found by hand: LEFT and RIGHT given the wrong way round (or one view twice) wrote rest-posture angles
+    # for every frame, all flagged, with exit 0 and not a word
+    rc, cap = run(process_args(clip, tmp_path / "right_way"), capsys)
+    assert rc == 0 and "no fingertip was measured" not in cap.err
+    monkeypatch.setattr(pipeline_mod, "load_detector", lambda name="cnn", path=None: SwappedViews(clip / "labels.json"))
+    out = tmp_path / "swapped"
+    rc, cap = run(process_args(clip, out), capsys)
+    assert rc == 0
+    tips = read_csv(out / "fingertips.csv")
+    assert tips and all(t["found"] == "0" for t in tips)  # the premise: a stereo run that measured nothing
+    assert f"the hand was seen in {N} frame(s) but no fingertip was measured" in cap.err
+    assert "left.mp4 and " in cap.err and len(cap.err.strip().splitlines()) == 1
