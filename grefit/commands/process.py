@@ -383,25 +383,27 @@ def run(args):
     rows = {k: [resumed[k]] if resumed is not None else [] for k in Checkpoint.FIELDS}
     reader.close()
     reader = _reopen(args, start)
-    pending = {k: [] for k in Checkpoint.FIELDS}
+    # (FrameResults, the tracking state after them) per batch, appended in one step: an interrupt inside
+    # pipe.process, after its tracker moved on but before its rows came back, cannot checkpoint a state ahead
+    pending = []
     chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0, "refine_s": 0.0, "wall_s": 0.0}
     last_decode = 0.0
     last_wall = None  # set after the warm-up: the one-time start-up is not part of the rate
 
     def flush():
         nonlocal last_decode, last_wall
-        if not pending["frames"]:
+        if not pending:
             return
-        part = {k: np.concatenate(v) for k, v in pending.items()}
+        part = {k: np.concatenate([getattr(res, k) for res, _ in pending]) for k in Checkpoint.FIELDS}
         chunk_times["decode_s"] = reader.decode_seconds - last_decode
         last_decode = reader.decode_seconds
         now = time.perf_counter()
         chunk_times["wall_s"] = now - last_wall
         last_wall = now
-        ckpt.save(part, pipe.tracker.state(), chunk_times)
+        ckpt.save(part, pending[-1][1], chunk_times)
         for k in Checkpoint.FIELDS:
             rows[k].append(part[k])
-            pending[k] = []
+        pending.clear()
         for k, v in chunk_times.items():
             times[k] = times.get(k, 0.0) + v
             chunk_times[k] = 0.0
@@ -425,9 +427,8 @@ def run(args):
             chunk_times["stereo_s"] += t.stereo - before[1]
             chunk_times["psom_s"] += t.psom - before[2]
             chunk_times["refine_s"] += t.refine - before[3]
-            for k in Checkpoint.FIELDS:
-                pending[k].append(getattr(res, k))
-            if sum(len(f) for f in pending["frames"]) >= per_chunk:
+            pending.append((res, pipe.tracker.state()))
+            if sum(len(r.frames) for r, _ in pending) >= per_chunk:
                 flush()
             if bar is not None:
                 bar.update(len(idx))

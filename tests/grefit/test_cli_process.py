@@ -387,3 +387,35 @@ def test_a_stereo_run_that_measures_nothing_says_so(clip, tmp_path, capsys, monk
     assert tips and all(t["found"] == "0" for t in tips)  # the premise: a stereo run that measured nothing
     assert f"the hand was seen in {N} frame(s) but no fingertip was measured" in cap.err
     assert "left.mp4 and " in cap.err and len(cap.err.strip().splitlines()) == 1
+
+
+def test_an_interrupt_inside_a_batch_checkpoints_the_state_of_the_rows_it_keeps(clip, tmp_path, use_labels, capsys,
+                                                                                monkeypatch):
+    # found by reading run(): the checkpoint took the tracker's state at flush time, so an interrupt inside
+    # pipe.process after the tracker had moved on (its rows not yet back) saved a state ahead of the saved rows
+    from grefit.posture import PostureTracker
+
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    ref = tmp_path / "ref"
+    assert run(process_args(clip, ref, "--batch", "2"), capsys)[0] == 0
+    update, calls = PostureTracker.update, []
+
+    def update_then_interrupt(self, *a, **k):
+        res = update(self, *a, **k)
+        calls.append(1)
+        if len(calls) == 5:  # the warm-up, frames 0-1, 2-3 (checkpointed), 4-5 (pending), then 6-7
+            raise KeyboardInterrupt
+        return res
+
+    monkeypatch.setattr(PostureTracker, "update", update_then_interrupt)
+    out = tmp_path / "run"
+    assert run(process_args(clip, out, "--batch", "2"), capsys)[0] == 130
+    last = sorted((out / ".partial").glob("chunk_*.npz"))[-1]
+    with np.load(last) as z:
+        assert z["frames"].tolist() == [4, 5]
+        np.testing.assert_array_equal(z["last_angles"], z["angles_deg"][-1])  # the state after frame 5, not 7
+    monkeypatch.setattr(PostureTracker, "update", update)
+    use_labels(start=6)
+    assert run(process_args(clip, out, "--batch", "2"), capsys)[0] == 0
+    assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
+    assert (out / "fingertips.csv").read_text() == (ref / "fingertips.csv").read_text()
