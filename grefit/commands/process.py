@@ -30,6 +30,7 @@ import os
 import shutil
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -201,10 +202,9 @@ class Checkpoint:
         parts, state, times = [], None, {}
         expect = 0
         for path in self.chunks():
-            with np.load(path) as z:
-                d = {k: z[k] for k in z.files}
-            if int(d["frames"][0]) != expect:
-                break  # a gap: keep the contiguous prefix only
+            d = self._read_chunk(path)
+            if d is None or int(d["frames"][0]) != expect:
+                break  # a gap or a damaged chunk: keep the contiguous prefix only (the rest is processed again)
             parts.append({k: d[k] for k in self.FIELDS})
             state = {"last_angles": d["last_angles"], "last_s": d["last_s"]}
             for k in ("decode_s", "detect_s", "stereo_s", "psom_s", "refine_s"):
@@ -216,6 +216,18 @@ class Checkpoint:
         if not parts:
             return None, None, times
         return {k: np.concatenate([p[k] for p in parts]) for k in self.FIELDS}, state, times
+
+    def _read_chunk(self, path):
+        """A chunk's arrays, or None where it is damaged (truncated, not an npz, fields missing or empty)."""
+        try:
+            with np.load(path) as z:
+                d = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+            return None
+        need = self.FIELDS + ("last_angles", "last_s")
+        if any(k not in d for k in need) or len(d["frames"]) == 0:
+            return None
+        return d
 
     def save(self, rows, state, times):
         from ..rig import atomic_write

@@ -419,3 +419,28 @@ def test_an_interrupt_inside_a_batch_checkpoints_the_state_of_the_rows_it_keeps(
     assert run(process_args(clip, out, "--batch", "2"), capsys)[0] == 0
     assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
     assert (out / "fingertips.csv").read_text() == (ref / "fingertips.csv").read_text()
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "fields_missing"])
+def test_a_damaged_checkpoint_chunk_is_processed_again(clip, tmp_path, use_labels, capsys, monkeypatch, damage):
+    # found by hand: a truncated chunk in DIR/.partial (a full disk, a copy cut short) ended the resumed run
+    # in a zipfile.BadZipFile traceback
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    ref = tmp_path / "ref"
+    assert run(process_args(clip, ref, "--batch", "4"), capsys)[0] == 0
+    out = tmp_path / "run"
+    use_labels(interrupt_at=8)
+    assert run(process_args(clip, out, "--batch", "4"), capsys)[0] == 130
+    chunk = out / ".partial" / "chunk_000000004.npz"
+    if damage == "truncated":
+        chunk.write_bytes(chunk.read_bytes()[:100])
+    elif damage == "empty":
+        chunk.write_bytes(b"")
+    else:
+        np.savez(chunk, frames=np.arange(4, 8))  # a readable npz without the results
+    use_labels(start=4)  # the frames of the damaged chunk are detected again
+    args = [a for a in process_args(clip, out, "--batch", "4") if a != "--quiet"]
+    rc, cap = run(args, capsys)
+    assert rc == 0 and "resuming at frame 4" in cap.out
+    assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
+    assert (out / "fingertips.csv").read_text() == (ref / "fingertips.csv").read_text()
