@@ -30,6 +30,7 @@ import os
 import shutil
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +124,7 @@ def prepare(args):
     if reader.size != tuple(rig.image_size):
         raise UsageError(f"the video frames are {reader.size[0]}x{reader.size[1]} but the rig is calibrated for "
                          f"{rig.image_size[0]}x{rig.image_size[1]}")
+    labels = _load_labels(args, reader)
     outputs = list(OUTPUTS) + ([VIDEO] if args.render else [])
     # without --render an earlier run's reconstruction.mp4 would be left beside
     # angles it does not show: it counts as an output too (removed with --force)
@@ -151,6 +153,8 @@ def prepare(args):
         "right_check": not args.no_right_check,
         "stereo": "mono" if args.mono else args.stereo,
         "hand_length_mm": hand.hand_length_mm,
+        # the labels stand in for the detector: a resumed run must not mix another file's frames in
+        "labels": _file_key(args.labels) if labels is not None else None,
     }
     return rig, palm, reader, out, outputs, key
 
@@ -173,6 +177,8 @@ class Checkpoint:
             return False
         if isinstance(stored, dict):  # a run checkpointed before --hand-length existed used the default hand
             stored.setdefault("hand_length_mm", DEFAULT_HAND_LENGTH_MM)
+            if stored.get("detector") != "labels":  # before the labels file was keyed: no labels, nothing to key
+                stored.setdefault("labels", None)
         return stored == self.key
 
     def exists(self):
@@ -197,10 +203,9 @@ class Checkpoint:
         parts, state, times = [], None, {}
         expect = 0
         for path in self.chunks():
-            with np.load(path) as z:
-                d = {k: z[k] for k in z.files}
-            if int(d["frames"][0]) != expect:
-                break  # a gap: keep the contiguous prefix only
+            d = self._read_chunk(path)
+            if d is None or int(d["frames"][0]) != expect:
+                break  # a gap or a damaged chunk: keep the contiguous prefix only (the rest is processed again)
             parts.append({k: d[k] for k in self.FIELDS})
             state = {"last_angles": d["last_angles"], "last_s": d["last_s"]}
             for k in ("decode_s", "detect_s", "stereo_s", "psom_s", "refine_s"):
@@ -212,6 +217,18 @@ class Checkpoint:
         if not parts:
             return None, None, times
         return {k: np.concatenate([p[k] for p in parts]) for k in self.FIELDS}, state, times
+
+    def _read_chunk(self, path):
+        """A chunk's arrays, or None where it is damaged (truncated, not an npz, fields missing or empty)."""
+        try:
+            with np.load(path) as z:
+                d = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+            return None
+        need = self.FIELDS + ("last_angles", "last_s")
+        if any(k not in d for k in need) or len(d["frames"]) == 0:
+            return None
+        return d
 
     def save(self, rows, state, times):
         from ..rig import atomic_write
@@ -372,35 +389,34 @@ def run(args):
         pipe.tracker.set_state(state)
     start = 0 if resumed is None else int(resumed["frames"][-1]) + 1
     if args.labels:
-        try:
-            pipe.detector = LabelsDetector(args.labels, start=start)
-        except ValueError as e:
-            raise UsageError(str(e)) from None
+        pipe.detector = LabelsDetector(args.labels, start=start)  # read and checked in prepare()
         _note_labels_hand(args, pipe.detector, hand)
     if resumed is not None and not args.quiet:
         print(f"resuming at frame {start} ({ckpt.dir})")
     rows = {k: [resumed[k]] if resumed is not None else [] for k in Checkpoint.FIELDS}
     reader.close()
     reader = _reopen(args, start)
-    pending = {k: [] for k in Checkpoint.FIELDS}
+    # (FrameResults, the tracking state after them) per batch, appended in one step: an interrupt inside
+    # pipe.process, after its tracker moved on but before its rows came back, cannot checkpoint a state ahead
+    pending = []
     chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0, "refine_s": 0.0, "wall_s": 0.0}
     last_decode = 0.0
     last_wall = None  # set after the warm-up: the one-time start-up is not part of the rate
 
     def flush():
         nonlocal last_decode, last_wall
-        if not pending["frames"]:
+        if not pending:
             return
-        part = {k: np.concatenate(v) for k, v in pending.items()}
+        part = {k: np.concatenate([getattr(res, k) for res, _ in pending]) for k in Checkpoint.FIELDS}
         chunk_times["decode_s"] = reader.decode_seconds - last_decode
         last_decode = reader.decode_seconds
         now = time.perf_counter()
         chunk_times["wall_s"] = now - last_wall
         last_wall = now
-        ckpt.save(part, pipe.tracker.state(), chunk_times)
+        ckpt.save(part, pending[-1][1], chunk_times)
         for k in Checkpoint.FIELDS:
             rows[k].append(part[k])
-            pending[k] = []
+        pending.clear()
         for k, v in chunk_times.items():
             times[k] = times.get(k, 0.0) + v
             chunk_times[k] = 0.0
@@ -424,9 +440,8 @@ def run(args):
             chunk_times["stereo_s"] += t.stereo - before[1]
             chunk_times["psom_s"] += t.psom - before[2]
             chunk_times["refine_s"] += t.refine - before[3]
-            for k in Checkpoint.FIELDS:
-                pending[k].append(getattr(res, k))
-            if sum(len(f) for f in pending["frames"]) >= per_chunk:
+            pending.append((res, pipe.tracker.state()))
+            if sum(len(r.frames) for r, _ in pending) >= per_chunk:
                 flush()
             if bar is not None:
                 bar.update(len(idx))
@@ -449,6 +464,7 @@ def run(args):
     if not rows["frames"]:
         raise UsageError("the video holds no frames")
     all_rows = {k: np.concatenate(v) for k, v in rows.items()}
+    _note_nothing_measured(args, all_rows)
     extra = []
     if args.render:
         vid = ckpt.dir / VIDEO
@@ -469,6 +485,42 @@ def run(args):
     if not args.quiet:
         print(f"wrote {len(all_rows['frames'])} frames to {out}/ ({', '.join(summary['outputs'])})")
     return 0
+
+
+def _load_labels(args, reader):
+    """The ``--labels`` file as a LabelsDetector (None without one), checked against the video's length.
+
+    Read in :func:`prepare`, before the output folder and its checkpoint are
+    made: a missing, malformed or short labels file is refused with nothing
+    written.
+    """
+    if not args.labels:
+        return None
+    from ..pipeline import LabelsDetector
+
+    try:
+        labels = LabelsDetector(args.labels)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    n = len(labels.xy)
+    if n < reader.n_frames:  # n_frames is -1 where the container announces no length: checked as it runs
+        raise UsageError(f"{args.labels}: the labels hold {n} frames, the video has {reader.n_frames}")
+    return labels
+
+
+def _note_nothing_measured(args, rows):
+    """A note on stderr where the hand was seen but no fingertip measured in any frame of a stereo run.
+
+    Every row is then flagged (``found = 0``) and the angles are the rest
+    posture's: what the views swapped, or one view given twice, give (their
+    disparities are negative or zero, outside the working depth range).
+    """
+    seen = rows["hand"]
+    if args.mono or not seen.any() or rows["found"][seen].any():
+        return
+    views = "the halves of the side-by-side video" if args.side_by_side else f"{args.left} and {args.right}"
+    print(f"note: the hand was seen in {int(seen.sum())} frame(s) but no fingertip was measured in stereo in any: "
+          f"are {views} the rig's left and right views, in that order, and two different views?", file=sys.stderr)
 
 
 def _note_labels_hand(args, labels, hand):

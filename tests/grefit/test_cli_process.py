@@ -320,3 +320,127 @@ def test_evaluate_json_keys_and_bad_input(tmp_path, capsys):
     (tmp_path / "p.json").write_text("[{\"index_pip_flex\": 500}]")
     rc, cap = run(["evaluate", "--postures", str(tmp_path / "p.json"), "--detector", "oracle"], capsys)
     assert rc == 2 and "outside its limits" in cap.err
+
+
+def test_a_run_resumed_with_other_labels_does_not_mix_them_in(clip, tmp_path, capsys, monkeypatch):
+    # found by hand: an interrupted --labels run, resumed with another labels file, kept the first file's frames
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    doc = json.loads((clip / "labels.json").read_text())
+    for f in doc["frames"]:  # other tips: every pixel 3 px to the left in both views
+        f["pixels_left"] = (np.asarray(f["pixels_left"]) - [3.0, 0.0]).tolist()
+        f["pixels_right"] = (np.asarray(f["pixels_right"]) - [3.0, 0.0]).tolist()
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(doc))
+    ref = tmp_path / "ref"
+    assert run(process_args(clip, ref, "--batch", "4", "--labels", str(other)), capsys)[0] == 0
+    detect = pipeline_mod.LabelsDetector.detect
+
+    def interrupted(self, images):
+        if self.i >= 8:
+            raise KeyboardInterrupt
+        return detect(self, images)
+
+    out = tmp_path / "run"
+    monkeypatch.setattr(pipeline_mod.LabelsDetector, "detect", interrupted)
+    assert run(process_args(clip, out, "--batch", "4", "--labels", str(clip / "labels.json")), capsys)[0] == 130
+    monkeypatch.setattr(pipeline_mod.LabelsDetector, "detect", detect)
+    rc, cap = run(process_args(clip, out, "--batch", "4", "--labels", str(other)), capsys)
+    assert rc == 2 and "interrupted run of other inputs" in cap.err and not (out / "angles.csv").exists()
+    assert run(process_args(clip, out, "--batch", "4", "--labels", str(other), "--force"), capsys)[0] == 0
+    assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
+
+
+@pytest.mark.parametrize("case", ["missing", "junk", "short"])
+def test_a_bad_labels_file_is_refused_before_anything_is_written(clip, tmp_path, capsys, case):
+    path = tmp_path / "labels.json"
+    if case == "junk":
+        path.write_text("not json")
+    elif case == "short":
+        path.write_text(json.dumps({"frames": json.loads((clip / "labels.json").read_text())["frames"][:N - 1]}))
+    out = tmp_path / "o"
+    rc, cap = run(process_args(clip, out, "--labels", str(path)), capsys)
+    assert rc == 2 and len(cap.err.strip().splitlines()) == 1 and str(path) in cap.err
+    if case == "short":
+        assert f"the labels hold {N - 1} frames, the video has {N}" in cap.err
+    assert not out.exists()  # no output folder, no checkpoint in it
+
+
+class SwappedViews(LabelDetector):
+    """The clip's tips as the views swapped would show them: the right view's pixels in the left image."""
+
+    def __init__(self, labels_path, **kw):
+        super().__init__(labels_path, **kw)
+        self.xy, self.xy_right = self.xy_right, self.xy
+        self.vis, self.vis_right = self.vis_right, self.vis
+
+
+def test_a_stereo_run_that_measures_nothing_says_so(clip, tmp_path, capsys, monkeypatch, use_labels):
+    # found by hand: LEFT and RIGHT given the wrong way round (or one view twice) wrote rest-posture angles
+    # for every frame, all flagged, with exit 0 and not a word
+    rc, cap = run(process_args(clip, tmp_path / "right_way"), capsys)
+    assert rc == 0 and "no fingertip was measured" not in cap.err
+    monkeypatch.setattr(pipeline_mod, "load_detector", lambda name="cnn", path=None: SwappedViews(clip / "labels.json"))
+    out = tmp_path / "swapped"
+    rc, cap = run(process_args(clip, out), capsys)
+    assert rc == 0
+    tips = read_csv(out / "fingertips.csv")
+    assert tips and all(t["found"] == "0" for t in tips)  # the premise: a stereo run that measured nothing
+    assert f"the hand was seen in {N} frame(s) but no fingertip was measured" in cap.err
+    assert "left.mp4 and " in cap.err and len(cap.err.strip().splitlines()) == 1
+
+
+def test_an_interrupt_inside_a_batch_checkpoints_the_state_of_the_rows_it_keeps(clip, tmp_path, use_labels, capsys,
+                                                                                monkeypatch):
+    # found by reading run(): the checkpoint took the tracker's state at flush time, so an interrupt inside
+    # pipe.process after the tracker had moved on (its rows not yet back) saved a state ahead of the saved rows
+    from grefit.posture import PostureTracker
+
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    ref = tmp_path / "ref"
+    assert run(process_args(clip, ref, "--batch", "2"), capsys)[0] == 0
+    update, calls = PostureTracker.update, []
+
+    def update_then_interrupt(self, *a, **k):
+        res = update(self, *a, **k)
+        calls.append(1)
+        if len(calls) == 5:  # the warm-up, frames 0-1, 2-3 (checkpointed), 4-5 (pending), then 6-7
+            raise KeyboardInterrupt
+        return res
+
+    monkeypatch.setattr(PostureTracker, "update", update_then_interrupt)
+    out = tmp_path / "run"
+    assert run(process_args(clip, out, "--batch", "2"), capsys)[0] == 130
+    last = sorted((out / ".partial").glob("chunk_*.npz"))[-1]
+    with np.load(last) as z:
+        assert z["frames"].tolist() == [4, 5]
+        np.testing.assert_array_equal(z["last_angles"], z["angles_deg"][-1])  # the state after frame 5, not 7
+    monkeypatch.setattr(PostureTracker, "update", update)
+    use_labels(start=6)
+    assert run(process_args(clip, out, "--batch", "2"), capsys)[0] == 0
+    assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
+    assert (out / "fingertips.csv").read_text() == (ref / "fingertips.csv").read_text()
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "fields_missing"])
+def test_a_damaged_checkpoint_chunk_is_processed_again(clip, tmp_path, use_labels, capsys, monkeypatch, damage):
+    # found by hand: a truncated chunk in DIR/.partial (a full disk, a copy cut short) ended the resumed run
+    # in a zipfile.BadZipFile traceback
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    ref = tmp_path / "ref"
+    assert run(process_args(clip, ref, "--batch", "4"), capsys)[0] == 0
+    out = tmp_path / "run"
+    use_labels(interrupt_at=8)
+    assert run(process_args(clip, out, "--batch", "4"), capsys)[0] == 130
+    chunk = out / ".partial" / "chunk_000000004.npz"
+    if damage == "truncated":
+        chunk.write_bytes(chunk.read_bytes()[:100])
+    elif damage == "empty":
+        chunk.write_bytes(b"")
+    else:
+        np.savez(chunk, frames=np.arange(4, 8))  # a readable npz without the results
+    use_labels(start=4)  # the frames of the damaged chunk are detected again
+    args = [a for a in process_args(clip, out, "--batch", "4") if a != "--quiet"]
+    rc, cap = run(args, capsys)
+    assert rc == 0 and "resuming at frame 4" in cap.out
+    assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
+    assert (out / "fingertips.csv").read_text() == (ref / "fingertips.csv").read_text()
