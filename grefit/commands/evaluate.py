@@ -72,6 +72,31 @@ def format_summary(s):
     return "\n".join(lines)
 
 
+#: degrees a given posture may stray from the coupling the PSOMs assume before the note names it
+COUPLING_NOTE_TOL_DEG = 1.0
+
+
+def _note_uncoupled(angles, hand, mono, path):
+    """A note on stderr naming the given postures the posture PSOMs cannot recover.
+
+    The PSOMs map a fingertip to angles under the hand's coupling (DIP = 2/3
+    PIP, thumb IP from MCP; in mono mode also the tendon coupling of the two
+    flexions): a posture off it has no exact answer, so its errors are large
+    by construction, not by a fault of the measurement.
+    """
+    import numpy as np
+
+    from ..posture import mono_couple
+
+    expected = hand.couple(mono_couple(angles, hand.limits_deg) if mono else angles)
+    off = np.flatnonzero(np.max(np.abs(expected - angles), axis=-1) > COUPLING_NOTE_TOL_DEG)
+    if len(off):
+        which = ", ".join(str(int(i)) for i in off[:5]) + (", ..." if len(off) > 5 else "")
+        coupling = "mono mode's tendon coupling" if mono else "the coupling (DIP = 2/3 PIP, thumb IP from MCP)"
+        print(f"grefit evaluate: note: {len(off)} of {len(angles)} postures of {path} do not follow {coupling} "
+              f"that the posture PSOMs assume (postures {which}): expect large errors there", file=sys.stderr)
+
+
 def run(args):
     import numpy as np
 
@@ -100,6 +125,8 @@ def run(args):
     if args.postures and args.n is not None:  # the file decides; say so rather than drop the option silently
         print(f"grefit evaluate: note: --n {args.n} is ignored: every posture of {args.postures} is evaluated",
               file=sys.stderr)
+    if args.postures:
+        _note_uncoupled(np.asarray(angles), hand, args.mono, args.postures)
     style = RenderStyle(background=args.background, seed=args.seed)
     try:
         summary = evaluate_postures(np.asarray(angles), rig, palm, detector=args.detector, mono=args.mono,

@@ -348,3 +348,17 @@ def test_notes_wait_until_the_inputs_passed_their_checks(tmp_path, capsys, comma
     extra = ["--out", str(tmp_path / "out")] if command == "process" else []
     rc, cap = run([command, *args, *extra, "--quiet"], capsys)
     assert rc == 2 and one_line_error(cap, command), cap.err
+
+
+def test_evaluate_names_the_given_postures_off_the_coupling(tmp_path, capsys):
+    # the PSOMs assume DIP = 2/3 PIP: a posture off it is recovered wrongly by construction, and says so
+    coupled = {"name": "bent", "index_pip_flex": 60.0, "index_dip_flex": 40.0}
+    off = {"name": "hooked", "index_pip_flex": 0.0, "index_dip_flex": 60.0}
+    path = tmp_path / "postures.json"
+    path.write_text(json.dumps([coupled, off]))
+    rc, cap = run(["evaluate", "--postures", str(path), "--detector", "oracle", "--json", "--quiet"], capsys)
+    assert rc == 0 and json.loads(cap.out)["n_postures"] == 2
+    assert "1 of 2 postures" in cap.err and "(postures 1)" in cap.err and "coupling" in cap.err, cap.err
+    path.write_text(json.dumps([coupled]))
+    rc, cap = run(["evaluate", "--postures", str(path), "--detector", "oracle", "--json", "--quiet"], capsys)
+    assert rc == 0 and cap.err == ""
