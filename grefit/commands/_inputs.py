@@ -47,6 +47,26 @@ def hand_from_args(args):
 MAX_IMAGE_SIDE = 16384
 
 
+def check_mode_options(args):
+    """``--refine``, ``--stereo`` and ``--no-right-check`` against ``--mono`` and each other (process, evaluate).
+
+    An option the chosen mode does not use is refused rather than ignored;
+    ``args.stereo`` (None where not given) is set to the default mode.
+    """
+    from ..stereo import DEFAULT_STEREO_MODE
+
+    if args.refine < 0:
+        raise UsageError(f"--refine must not be negative, got {args.refine}")
+    if args.refine and args.mono:
+        raise UsageError("--refine refines stereo measurements; it does not apply with --mono")
+    if args.mono and args.stereo is not None:
+        raise UsageError(f"--stereo {args.stereo} chooses how two views are matched; it does not apply with --mono")
+    args.stereo = DEFAULT_STEREO_MODE if args.stereo is None else args.stereo
+    if args.no_right_check and (args.mono or args.stereo != "template"):
+        raise UsageError("--no-right-check turns off the right-view check of --stereo template's matches; "
+                         f"it does not apply with {'--mono' if args.mono else '--stereo ' + args.stereo}")
+
+
 def load_rig(path=None):
     """The rig at ``path`` (default ``data/rig.yaml``); bad files, or sides over :data:`MAX_IMAGE_SIDE`, raise UsageError."""
     from ..rig import DEFAULT_RIG_PATH, StereoRig

@@ -34,10 +34,10 @@ def add_arguments(p):
     p.add_argument("--refine", type=int, default=0, metavar="N", help="analysis-by-synthesis rounds (default 0)")
     p.add_argument("--no-right-check", action="store_true",
                    help="with --stereo template: skip the right-view check of the matches")
-    p.add_argument("--stereo", choices=STEREO_MODES, default=DEFAULT_STEREO_MODE,
+    p.add_argument("--stereo", choices=STEREO_MODES, default=None,
                    help="disparity source: tips = the detector's tips in both views, triangulated; template = "
                         "template matching round the left tip along the epipolar line; fused = both, weighed in "
-                        "one PSOM query per finger (default %(default)s)")
+                        "one PSOM query per finger (default " + DEFAULT_STEREO_MODE + ")")
     p.add_argument("--background", choices=("plain", "noise", "clutter"), default="plain", help="render background")
     add_hand_length_argument(p, "the hand rendered and reconstructed (its PSOMs and limits)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -102,17 +102,14 @@ def run(args):
 
     from ..evaluation import evaluate_postures, random_test_postures
     from ..render import RenderError, RenderStyle
-    from ._inputs import check_stereo_rig, load_palm_pose, load_postures_json, load_rig, note_detector_size
+    from ._inputs import check_mode_options, check_stereo_rig, load_palm_pose, load_postures_json, load_rig, note_detector_size
 
     check_seed(args.seed)
     hand = hand_from_args(args)
     rig, palm = load_rig(args.rig), load_palm_pose(args.palm)
     if not args.mono:
         check_stereo_rig(rig, args.rig)
-    if args.refine < 0:
-        raise UsageError(f"--refine must not be negative, got {args.refine}")
-    if args.refine and args.mono:
-        raise UsageError("--refine refines stereo measurements; it does not apply with --mono")
+    check_mode_options(args)
     if args.postures:
         angles = load_postures_json(args.postures, hand)
     else:

@@ -68,10 +68,10 @@ def add_arguments(p):
     p.add_argument("--no-right-check", action="store_true",
                    help="with --stereo template: skip the right-view check of the matches (the detector's quick "
                         "passes on the right images; a little faster, more false matches)")
-    p.add_argument("--stereo", choices=STEREO_MODES, default=DEFAULT_STEREO_MODE,
+    p.add_argument("--stereo", choices=STEREO_MODES, default=None,
                    help="disparity source: tips = the detector's tips in both views, triangulated; template = "
                         "template matching round the left tip along the epipolar line; fused = both, weighed in "
-                        "one PSOM query per finger (default %(default)s)")
+                        "one PSOM query per finger (default " + DEFAULT_STEREO_MODE + ")")
     add_hand_length_argument(p, "the hand in the video (its finger PSOMs, limits and rendered reconstruction)")
     p.add_argument("--batch", type=int, default=32, metavar="N", help="frames per batch (default 32)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -97,15 +97,12 @@ def _rig_key(rig, palm):
 def prepare(args):
     """Check every input before anything is written; return the pieces of the run."""
     from ..stereo_video import VideoError
-    from ._inputs import check_stereo_rig, load_palm_pose, load_rig, note_detector_size
+    from ._inputs import check_mode_options, check_stereo_rig, load_palm_pose, load_rig, note_detector_size
 
     if args.batch < 1:
         raise UsageError(f"--batch must be positive, got {args.batch}")
     hand = hand_from_args(args)
-    if args.refine < 0:
-        raise UsageError(f"--refine must not be negative, got {args.refine}")
-    if args.refine and args.mono:
-        raise UsageError("--refine refines stereo measurements; it does not apply with --mono")
+    check_mode_options(args)
     if args.side_by_side and args.right:
         raise UsageError("--side-by-side takes one video file, not two")
     if not args.side_by_side and not args.right and not args.mono:

@@ -362,3 +362,18 @@ def test_evaluate_names_the_given_postures_off_the_coupling(tmp_path, capsys):
     path.write_text(json.dumps([coupled]))
     rc, cap = run(["evaluate", "--postures", str(path), "--detector", "oracle", "--json", "--quiet"], capsys)
     assert rc == 0 and cap.err == ""
+
+
+@pytest.mark.parametrize("command", ["evaluate", "process"])
+@pytest.mark.parametrize("options, words", [(["--mono", "--stereo", "fused"], "--stereo fused"),
+                                            (["--mono", "--no-right-check"], "--mono"),
+                                            (["--no-right-check"], "--stereo tips"),
+                                            (["--stereo", "fused", "--no-right-check"], "--stereo fused")])
+def test_options_the_mode_does_not_use_are_refused(tmp_path, capsys, command, options, words):
+    # they were ignored without a word: --mono matches no views, the right check belongs to template stereo
+    write_frames(tmp_path / "l.mp4", 2)
+    argv = {"evaluate": ["evaluate", "--n", "1", "--quiet"],
+            "process": ["process", str(tmp_path / "l.mp4"), str(tmp_path / "l.mp4"), "--out", str(tmp_path / "p")]}
+    rc, cap = run(argv[command] + options, capsys)
+    assert rc == 2 and one_line_error(cap, command) and words in cap.err and "does not apply" in cap.err, cap.err
+    assert not (tmp_path / "p").exists()
