@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
-__all__ = ["float_array", "is_whole", "whole_number", "generator"]
+__all__ = ["float_array", "is_real", "is_whole", "whole_number", "generator"]
 
 
 def float_array(a, name, unit=None, kinds="iuf"):
@@ -21,6 +23,11 @@ def float_array(a, name, unit=None, kinds="iuf"):
         what = f" ({unit})" if unit else ""
         raise TypeError(f"{name} must be an array of numbers{what}, got {type(a).__name__} of dtype {raw.dtype}")
     return raw.astype(np.float64, copy=False)
+
+
+def is_real(v):
+    """Whether ``v`` is one real number: a Python or numpy int or float (not a bool, a string or an array)."""
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
 
 
 def is_whole(v):

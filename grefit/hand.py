@@ -58,10 +58,11 @@ from __future__ import annotations
 
 import difflib
 import re
+from collections.abc import Mapping
 
 import numpy as np
 
-from ._arrays import float_array
+from ._arrays import float_array, is_real
 
 __all__ = [
     "FINGERS",
@@ -323,9 +324,13 @@ class HandModel:
         ``cmc`` or ends in ``flex`` / ``abd`` raises ``KeyError`` naming all
         such keys (with the nearest joint name), rather than being dropped as
         a 0. Other keys (``name``, ``comment``, a bare ``index``, …) are
-        ignored. Values must be finite numbers (``ValueError`` naming the
-        joint otherwise).
+        ignored. Values must be finite real numbers, numpy scalars included
+        (``ValueError`` naming the joint otherwise); ``mapping`` must be a
+        mapping (``TypeError`` otherwise).
         """
+        if not isinstance(mapping, Mapping):  # a list of 20 angles was read as no joints at all: all zeros
+            raise TypeError(f"mapping must map joint names to degrees (a dict), got {type(mapping).__name__}; "
+                            "a (20,) array of angles needs no conversion")
         unknown = sorted(
             k for k in mapping
             if isinstance(k, str) and k not in JOINT_NAMES
@@ -343,7 +348,8 @@ class HandModel:
         for j, name in enumerate(JOINT_NAMES):
             if name in mapping:
                 v = mapping[name]
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                # numpy scalars count (np.float32 and np.int64 are no Python float or int)
+                if not is_real(v) or not np.isfinite(v):
                     raise ValueError(f"{name} must be a finite number of degrees, got {v!r}")
                 out[j] = float(v)
         return out
