@@ -275,6 +275,8 @@ class Renderer:
         from .rig import _image_size
 
         self.size = _image_size((width, height), "width, height")
+        if hand is not None and not isinstance(hand, HandModel):  # 185 failed deep in grefit.mesh
+            raise TypeError(f"hand must be a grefit.hand.HandModel or None, got {type(hand).__name__}")
         self.hand = hand or HandModel()
         self.ctx = gl_context()
         # the largest framebuffer the GL offers (Mesa's llvmpipe: 16384)
@@ -374,11 +376,11 @@ class Renderer:
             Hand frame -> camera frame (OpenCV axes), metres.
         image_size : (int, int), optional
             ``(width, height)``; default the renderer's size.
-        D : array_like, optional
-            OpenCV distortion coefficients (default none).
+        D : array_like, shape (k,), optional
+            OpenCV distortion coefficients, k in 4, 5, 8, 12, 14 (default none).
         style : RenderStyle, optional
-        rng : numpy.random.Generator, optional
-            Source of sensor noise (default: seeded from ``style.seed``).
+        rng : numpy.random.Generator or int, optional
+            Source of sensor noise, or its seed (default: seeded from ``style.seed``).
         window : (int, int, int, int), optional
             ``(x0, y0, width, height)``: render only this rectangle of the
             image, pixels (clipped to the image).  The output is the
@@ -394,8 +396,8 @@ class Renderer:
         -------
         RenderOutput
         """
-        from ._arrays import float_array
-        from .rig import _image_size
+        from ._arrays import float_array, generator
+        from .rig import _image_size, check_camera_matrix, distortion_coefficients
 
         style = RenderStyle() if style is None else style
         if not isinstance(style, RenderStyle):
@@ -406,13 +408,17 @@ class Renderer:
         M = float_array(cam_from_hand, "cam_from_hand")
         if K.shape != (3, 3) or not np.all(np.isfinite(K)):
             raise ValueError(f"K must be a finite (3, 3) camera matrix, got shape {K.shape}")
+        check_camera_matrix(K, "K")  # a zero or negative focal length rendered an empty or mirrored image
         if M.shape != (4, 4) or not np.all(np.isfinite(M)):
             raise ValueError(f"cam_from_hand must be a finite (4, 4) transform, got shape {M.shape}")
         a = self.hand._as_batch(angles_deg)[0]
         if a.shape[0] != 1:
             raise ValueError(f"angles_deg must have shape (20,): one posture per render, got {np.shape(angles_deg)}")
         frames = M @ self.hand.forward(a)[0]
-        D = np.zeros(5) if D is None else float_array(D, "D").ravel()
+        # 3 coefficients reached an OpenCV assertion, NaN a float-to-int error
+        D = np.zeros(5) if D is None else distortion_coefficients(D, "D")
+        if rng is not None:  # a seed was an AttributeError ('int' object has no attribute 'normal')
+            rng = generator(rng)
         x0, y0, x1, y1 = _window_box(window, size)
         if np.any(D != 0):  # the distortion remap needs the whole canvas: render it all, keep the window
             Kc, csize, mx, my = self._distortion_map(K, D, size)
@@ -444,8 +450,8 @@ class Renderer:
         palm_pose : PalmPose, optional
             Hand -> left camera (default ``data/palm_pose.json``).
         style : RenderStyle, optional
-        rng : numpy.random.Generator, optional
-            Source of sensor noise.
+        rng : numpy.random.Generator or int, optional
+            Source of sensor noise, or its seed.
         window : (int, int, int, int), optional
             ``(x0, y0, width, height)``: only this rectangle of the image
             (see :meth:`render_camera`).

@@ -121,6 +121,25 @@ def _image_size(image_size, name="image_size"):
     return wi, hi
 
 
+def check_camera_matrix(K, name):
+    """``ValueError`` naming ``name`` unless the (3, 3) ``K`` is ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, fx, fy > 0."""
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise ValueError(f"{name} needs positive focal lengths fx, fy (pixels), got {K[0, 0]:g}, {K[1, 1]:g}")
+    if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
+        raise ValueError(f"{name} is not a camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
+
+
+def distortion_coefficients(d, name):
+    """OpenCV distortion coefficients as a flat float array; ``ValueError`` naming ``name`` for a count
+    OpenCV does not take (4, 5, 8, 12, 14) or non-finite entries."""
+    d = float_array(d, name).ravel()
+    if d.size not in (4, 5, 8, 12, 14):
+        raise ValueError(f"{name} must have 4, 5, 8, 12 or 14 coefficients, got {d.size}")
+    if not np.all(np.isfinite(d)):
+        raise ValueError(f"{name} has non-finite entries")
+    return d
+
+
 class StereoRig:
     """Two calibrated cameras.
 
@@ -148,10 +167,7 @@ class StereoRig:
         if not np.allclose(self.R @ self.R.T, np.eye(3), atol=1e-6) or np.linalg.det(self.R) < 0:
             raise ValueError("R is not a rotation matrix")
         for name, K in (("K1", self.K1), ("K2", self.K2)):
-            if not (K[0, 0] > 0 and K[1, 1] > 0):
-                raise ValueError(f"{name} needs positive focal lengths fx, fy (pixels), got {K[0, 0]:g}, {K[1, 1]:g}")
-            if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
-                raise ValueError(f"{name} is not a camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
+            check_camera_matrix(K, name)
             if K[0, 1] != 0.0:  # cv2.projectPoints / undistortPoints / stereoRectify drop it, the renderer did not
                 raise ValueError(f"{name} has a skew K[0, 1] = {K[0, 1]:g}; OpenCV's camera model (projection, "
                                  "rectification, triangulation) has none: calibrate with it fixed at 0")
@@ -172,12 +188,7 @@ class StereoRig:
 
     @staticmethod
     def _dist(d, name):
-        d = float_array(d, name).ravel()
-        if d.size not in (4, 5, 8, 12, 14):
-            raise ValueError(f"{name} must have 4, 5, 8, 12 or 14 coefficients, got {d.size}")
-        if not np.all(np.isfinite(d)):
-            raise ValueError(f"{name} has non-finite entries")
-        return d
+        return distortion_coefficients(d, name)
 
     # -- geometry -------------------------------------------------------------
     @property

@@ -212,9 +212,16 @@ def fingertip_visibility(tips_view, pixels, ids, depth, tol_m=0.004, radius_px=1
 def _renderer_for(rig, renderer, hand):
     """``renderer``, or a new one of ``rig``'s size for ``hand``; ValueError where the two hands differ."""
     from .render import Renderer
+    from .rig import StereoRig
 
+    if not isinstance(rig, StereoRig):
+        raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
+    if hand is not None and not isinstance(hand, HandModel):  # 150 failed deep in grefit.mesh
+        raise TypeError(f"hand must be a grefit.hand.HandModel or None, got {type(hand).__name__}")
     if renderer is None:
         return Renderer(*rig.image_size, hand=hand)
+    if not isinstance(renderer, Renderer):
+        raise TypeError(f"renderer must be a grefit.render.Renderer or None, got {type(renderer).__name__}")
     if hand is not None and hand is not renderer.hand and \
             not np.isclose(float(hand.hand_length_mm), float(renderer.hand.hand_length_mm)):
         raise ValueError(f"the renderer draws a {renderer.hand.hand_length_mm:g} mm hand, "
@@ -230,12 +237,13 @@ def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, r
     angles_deg : array_like, shape (20,)
         Degrees, used as given.
     rig : StereoRig
-    palm_pose : PalmPose
+    palm_pose : PalmPose or None
+        Hand frame -> left camera frame (None: ``data/palm_pose.json``).
     style : RenderStyle, optional
     renderer : Renderer, optional
         Reused if given (one is created, with the process's shared GL context, otherwise).
-    rng : numpy.random.Generator, optional
-        Sensor-noise source.
+    rng : numpy.random.Generator or int, optional
+        Sensor-noise source (or its seed).
     hand : HandModel, optional
         The hand rendered and labelled.  Default: the renderer's hand (the
         185 mm hand for a new renderer).  With both ``renderer`` and ``hand``
@@ -247,8 +255,20 @@ def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, r
     label : dict
         See :func:`render_stereo`.
     """
+    from .rig import PalmPose, default_palm_pose
+
     renderer = _renderer_for(rig, renderer, hand)
-    angles = np.asarray(angles_deg, dtype=float).reshape(N_JOINTS)
+    # a plain reshape answered a dict, a string or 19 angles with numpy's conversion and reshape errors
+    a = renderer.hand._as_batch(angles_deg)[0]
+    if a.shape[0] != 1:
+        raise ValueError(f"angles_deg must have shape (20,): one posture per stereo pair, got {np.shape(angles_deg)}")
+    angles = a[0]
+    if palm_pose is None:  # as Renderer.render; it was an AttributeError after both views were rendered
+        palm_pose = default_palm_pose()
+    elif not isinstance(palm_pose, PalmPose):
+        raise TypeError(f"palm_pose must be a grefit.rig.PalmPose or None, got {type(palm_pose).__name__}")
+    if rng is not None:  # one generator for both views: a seed passed on would give them the same noise
+        rng = generator(rng)
     left = renderer.render(angles, rig, "left", palm_pose, style, rng=rng)
     right = renderer.render(angles, rig, "right", palm_pose, style, rng=rng)
     tips_hand = renderer.hand.fingertips(angles)
@@ -277,11 +297,11 @@ def render_stereo(angles_deg, rig, palm_pose, style=None, renderer=None, rng=Non
     angles_deg : array_like, shape (20,)
         Joint angles, degrees (used as given).
     rig : StereoRig
-    palm_pose : PalmPose
-        Hand frame -> left camera frame.
+    palm_pose : PalmPose or None
+        Hand frame -> left camera frame (None: ``data/palm_pose.json``).
     style : RenderStyle, optional
     renderer : Renderer, optional
-    rng : numpy.random.Generator, optional
+    rng : numpy.random.Generator or int, optional
     hand : HandModel, optional
         The hand rendered and labelled (default: the renderer's, else the
         185 mm hand; see :func:`render_stereo_views`).

@@ -35,3 +35,112 @@ def test_angles_from_dict_refuses_what_is_no_mapping(bad):
         HAND.angles_from_dict(bad)
 
 
+# -- grefit.render / grefit.synth ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    from grefit.render import Renderer
+
+    return Renderer()
+
+
+def test_render_camera_checks_distortion_and_camera_matrix(renderer):
+    M = default_palm_pose().matrix
+    K = default_rig().K1
+    with pytest.raises(ValueError, match="D must have 4, 5, 8, 12 or 14 coefficients, got 3"):
+        renderer.render_camera(np.zeros(20), K, M, D=[0.1, 0.0, 0.0])  # an OpenCV assertion
+    with pytest.raises(ValueError, match="D has non-finite"):
+        renderer.render_camera(np.zeros(20), K, M, D=[np.nan, 0, 0, 0, 0])  # "cannot convert float NaN to integer"
+    # a zero or negative focal length rendered an empty or mirrored image without a word
+    for bad in (np.zeros((3, 3)), np.diag([-800.0, 800.0, 1.0]), np.diag([800.0, 800.0, 2.0])):
+        with pytest.raises(ValueError, match=r"^K "):
+            renderer.render_camera(np.zeros(20), bad, M)
+
+
+def test_render_takes_a_seed_for_the_noise(renderer):
+    from grefit.render import RenderStyle
+
+    rig, style = default_rig(), RenderStyle(noise_sigma=4.0)
+    by_seed = renderer.render(np.zeros(20), rig, style=style, rng=3).rgb  # was AttributeError: 'int' ... 'normal'
+    by_gen = renderer.render(np.zeros(20), rig, style=style, rng=np.random.default_rng(3)).rgb
+    np.testing.assert_array_equal(by_seed, by_gen)
+    with pytest.raises(TypeError, match="rng must be"):
+        renderer.render(np.zeros(20), rig, style=style, rng="3")
+
+
+def test_renderer_and_synth_name_a_hand_that_is_no_hand_model():
+    from grefit.render import Renderer
+    from grefit.synth import render_stereo
+
+    with pytest.raises(TypeError, match="hand must be a grefit.hand.HandModel"):
+        Renderer(hand=185)
+    with pytest.raises(TypeError, match="hand must be a grefit.hand.HandModel"):
+        render_stereo(np.zeros(20), default_rig(), default_palm_pose(), hand=185)
+    with pytest.raises(TypeError, match="renderer must be a grefit.render.Renderer"):
+        render_stereo(np.zeros(20), default_rig(), default_palm_pose(), renderer="gl")
+
+
+def test_render_stereo_checks_its_posture_and_palm_pose(renderer):
+    from grefit.synth import render_stereo
+
+    rig, pose = default_rig(), default_palm_pose()
+    # numpy's "cannot reshape array of size 19 into shape (20,)" / float()'s dict error before
+    with pytest.raises(ValueError, match=r"angles_deg must have shape \(20,\)"):
+        render_stereo(np.zeros(19), rig, pose, renderer=renderer)
+    with pytest.raises(ValueError, match=r"angles_deg must have shape \(20,\): one posture"):
+        render_stereo(np.zeros((2, 20)), rig, pose, renderer=renderer)
+    with pytest.raises(TypeError, match="angles_deg must be an array of numbers"):
+        render_stereo({"index_pip_flex": 30.0}, rig, pose, renderer=renderer)
+    with pytest.raises(TypeError, match="palm_pose must be a grefit.rig.PalmPose"):
+        render_stereo(np.zeros(20), rig, {"R": np.eye(3), "t": [0, 0, 0.3]}, renderer=renderer)
+    # None: the default placement, as Renderer.render (it was an AttributeError after both views were drawn)
+    a = np.zeros(20)
+    a[JOINT_NAMES.index("index_mcp_flex")] = 40.0
+    _, _, by_none = render_stereo(a, rig, None, renderer=renderer)
+    _, _, by_default = render_stereo(a, rig, pose, renderer=renderer)
+    np.testing.assert_array_equal(by_none["pixels_left"], by_default["pixels_left"])
+
+
+def test_render_stereo_seed_gives_the_views_their_own_noise(renderer):
+    from grefit.render import RenderStyle
+    from grefit.synth import render_stereo
+
+    rig, pose, style = default_rig(), default_palm_pose(), RenderStyle(noise_sigma=4.0)
+    left, right, _ = render_stereo(np.zeros(20), rig, pose, style=style, renderer=renderer, rng=5)
+    gl, gr, _ = render_stereo(np.zeros(20), rig, pose, style=style, renderer=renderer, rng=np.random.default_rng(5))
+    np.testing.assert_array_equal(left, gl)
+    np.testing.assert_array_equal(right, gr)
+    # the background is the same image in both views (at infinity): there the difference is the noise alone
+    clean_l, clean_r, _ = render_stereo(np.zeros(20), rig, pose, style=RenderStyle(), renderer=renderer)
+    bg = np.all(clean_l == clean_l[0, 0], axis=2) & np.all(clean_r == clean_r[0, 0], axis=2)
+    assert bg.mean() > 0.5 and np.any(left[bg] != right[bg])
+
+
+def test_labels_of_a_distorted_rig_of_another_size_match_opencv(renderer):
+    from grefit.render import Renderer
+    from grefit.synth import render_stereo_views
+
+    # an 800x600 rig with both lenses distorted and the right camera verged, a 230 mm hand
+    K1 = np.array([[700.0, 0, 410], [0, 705, 290], [0, 0, 1]])
+    K2 = np.array([[690.0, 0, 395], [0, 698, 305], [0, 0, 1]])
+    D1, D2 = np.array([-0.22, 0.08, 0.001, -0.0015, 0.0]), np.array([-0.15, 0.05, -0.001, 0.001, 0.0])
+    rvec, T = np.array([0.01, -0.05, 0.005]), np.array([-0.08, 0.002, 0.001])
+    rig = StereoRig(K1, D1, K2, D2, cv2.Rodrigues(rvec)[0], T, (800, 600))
+    hand, pose = HandModel(230), default_palm_pose()
+    a = np.zeros(20)
+    a[JOINT_NAMES.index("middle_pip_flex")] = 45.0
+    left, right, lab = render_stereo_views(a, rig, pose, renderer=Renderer(800, 600, hand=hand))
+    tips = hand.fingertips(a) @ pose.R.T + pose.t
+    want_l = cv2.projectPoints(tips, np.zeros(3), np.zeros(3), K1, D1)[0].reshape(-1, 2)
+    want_r = cv2.projectPoints(tips, rvec, T, K2, D2)[0].reshape(-1, 2)
+    np.testing.assert_allclose(lab["pixels_left"], want_l, atol=1e-6)
+    np.testing.assert_allclose(lab["pixels_right"], want_r, atol=1e-6)
+    np.testing.assert_allclose(lab["fingertips_cam"], tips, atol=1e-12)
+    assert left.rgb.shape == (600, 800, 3) and lab["visible"].all() and lab["visible_right"].all()
+    for out, px in ((left, want_l), (right, want_r)):  # each tip pixel lies on that digit's distal segment
+        for d in range(5):
+            u, v = np.rint(px[d]).astype(int)
+            assert np.any(out.ids[v - 1:v + 2, u - 1:u + 2] == 3 * d + 4)
+
+
