@@ -25,7 +25,7 @@ import numpy as np
 
 from psom._io import atomic_path
 
-from ._arrays import float_array, generator
+from ._arrays import float_array, generator, is_real
 
 __all__ = [
     "StereoRig",
@@ -140,6 +140,12 @@ def distortion_coefficients(d, name):
     return d
 
 
+#: Longest stereo baseline accepted, metres: longer ones are taken for T given in millimetres or centimetres.
+MAX_BASELINE_M = 3.0
+#: Farthest hand placement accepted (PalmPose.t), metres: farther ones are taken for millimetres.
+MAX_PALM_DISTANCE_M = 10.0
+
+
 class StereoRig:
     """Two calibrated cameras.
 
@@ -152,7 +158,8 @@ class StereoRig:
     R : array_like, shape (3, 3)
         Rotation left camera -> right camera.
     T : array_like, shape (3,)
-        Translation left camera -> right camera, metres.
+        Translation left camera -> right camera, metres (a baseline over
+        :data:`MAX_BASELINE_M` is refused as millimetres or centimetres).
     image_size : (int, int)
         ``(width, height)`` in pixels.
     """
@@ -173,6 +180,11 @@ class StereoRig:
                                  "rectification, triangulation) has none: calibrate with it fixed at 0")
         if not np.linalg.norm(self.T) > 1e-6:
             raise ValueError(f"T is zero: the two cameras coincide, a stereo rig needs a baseline (got {self.T.tolist()})")
+        if np.linalg.norm(self.T) > MAX_BASELINE_M:
+            # cv2.stereoCalibrate gives T in the calibration target's unit, often mm: a 60 m "baseline" then
+            # made every fingertip's disparity miss the working range, and nothing was found without a word
+            raise ValueError(f"T is in metres: a baseline of {np.linalg.norm(self.T):g} m is longer than "
+                             f"{MAX_BASELINE_M:g} m (calibrated in millimetres or centimetres? divide T by 1000 or 100)")
         self.image_size = _image_size(image_size)
         self._rect = None
 
@@ -282,6 +294,10 @@ class StereoRig:
         Rectification
             ``R1, R2, P1, P2, Q, map_left, map_right, roi_left, roi_right``.
         """
+        # a string was OpenCV's overload-resolution traceback, 2 or NaN passed on without a word
+        if not is_real(alpha) or not (alpha == -1 or 0 <= alpha <= 1):
+            raise ValueError(f"alpha must be a number in [0, 1] (or -1, OpenCV's default), got {alpha!r}")
+        alpha = float(alpha)
         if self._rect is not None and self._rect[0] == alpha:
             return self._rect[1]
         R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
@@ -401,7 +417,8 @@ class PalmPose:
     R : array_like, shape (3, 3)
         Rotation hand -> left camera.
     t : array_like, shape (3,)
-        Hand-frame origin (the wrist) in the left camera frame, metres.
+        Hand-frame origin (the wrist) in the left camera frame, metres (more
+        than :data:`MAX_PALM_DISTANCE_M` away is refused as millimetres).
     """
 
     def __init__(self, R, t):
@@ -418,6 +435,9 @@ class PalmPose:
             raise ValueError("PalmPose.R is not a rotation matrix")
         if not np.all(np.isfinite(self.t)):
             raise ValueError("PalmPose.t has non-finite entries")
+        if np.linalg.norm(self.t) > MAX_PALM_DISTANCE_M:  # t = [5, 95, 370] put the hand 370 m away, unseen
+            raise ValueError(f"PalmPose.t is in metres: the hand {np.linalg.norm(self.t):g} m from the camera is "
+                             f"farther than {MAX_PALM_DISTANCE_M:g} m (millimetres given?)")
 
     @property
     def matrix(self):

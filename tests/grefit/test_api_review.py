@@ -144,3 +144,27 @@ def test_labels_of_a_distorted_rig_of_another_size_match_opencv(renderer):
             assert np.any(out.ids[v - 1:v + 2, u - 1:u + 2] == 3 * d + 4)
 
 
+# -- grefit.rig: units ----------------------------------------------------------------------------------------
+
+
+def test_rig_and_palm_pose_refuse_millimetres():
+    r = default_rig()
+    # cv2.stereoCalibrate on a board measured in mm gives T in mm: nothing matched in the working depth range
+    with pytest.raises(ValueError, match="T is in metres: a baseline of 60 m"):
+        StereoRig(r.K1, r.D1, r.K2, r.D2, r.R, 1000.0 * r.T, r.image_size)
+    with pytest.raises(ValueError, match="T is in metres"):
+        StereoRig(r.K1, r.D1, r.K2, r.D2, r.R, 100.0 * r.T, r.image_size)  # centimetres
+    assert StereoRig(r.K1, r.D1, r.K2, r.D2, r.R, 10.0 * r.T, r.image_size).baseline == pytest.approx(0.6)
+    p = default_palm_pose()
+    with pytest.raises(ValueError, match="PalmPose.t is in metres"):
+        PalmPose(p.R, 1000.0 * p.t)
+
+
+def test_rectify_alpha_is_checked():
+    rig = default_rig()
+    for bad in ("0", 2.0, -0.5, np.nan, None):
+        with pytest.raises(ValueError, match="alpha must be a number in"):
+            rig.rectify(alpha=bad)
+    np.testing.assert_array_equal(rig.rectify(alpha=np.float64(1.0)).P1, rig.rectify(alpha=1).P1)
+
+
