@@ -28,6 +28,8 @@ def _load(cls, path, what):
         return cls.load(path)
     except FileNotFoundError as e:
         raise UsageError(str(e)) from None
+    except ValueError as e:  # the loaders' own message names the file and what it is not
+        raise UsageError(f"--{what}: cannot read {what.upper()} weights: {e}") from None
     except (OSError, ValueError, KeyError, RuntimeError, EOFError, pickle.UnpicklingError) as e:
         # torch.load says little about a file that is not its own ("KeyError: 174812789"): name the kind too
         detail = str(e).strip().splitlines()[-1] if str(e).strip() else "empty or cut short"

@@ -30,6 +30,7 @@ alone, for the pipeline's right-view check.
 from __future__ import annotations
 
 import os
+import pickle
 import warnings
 
 import cv2
@@ -268,8 +269,16 @@ def shrink(images, down=DOWN):
 STAGES = {"coarse": CoarseNet, "mid": MidNet, "fine": FineNet}
 
 
+def _first_line(e):
+    """The first line of an exception's message (torch's run to many)."""
+    text = str(e).strip()
+    return text.splitlines()[0] if text else "no detail"
+
+
 def split_state(state):
     """A saved state dict (``stage.param`` keys) -> {stage: net with its weights} for the stages present."""
+    if not isinstance(state, dict):
+        raise TypeError(f"the file holds a {type(state).__name__}, not a state dict")
     nets = {}
     for name, cls in STAGES.items():
         sub = {k[len(name) + 1:]: v for k, v in state.items() if k.startswith(name + ".")}
@@ -354,8 +363,14 @@ class CNNDetector:
         path = DEFAULT_WEIGHTS if path is None else os.fspath(path)
         if not os.path.exists(path):
             raise FileNotFoundError(f"no CNN detector weights at {path}: run tools/train_detector.py")
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        nets = split_state(state)
+        try:  # another file was torch's unpickler or zip-reader error, a state of other shapes load_state_dict's
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            nets = split_state(state)
+        except Exception as e:  # noqa: BLE001 - any failure to read them means: not our weights
+            # the unpickler's own message only points at torch.load's documentation
+            detail = "not a PyTorch weights file" if isinstance(e, pickle.UnpicklingError) else _first_line(e)
+            raise ValueError(f"{path}: not CNN detector weights written by tools/train_detector.py "
+                             f"({type(e).__name__}: {detail})") from None
         if "coarse" not in nets or "fine" not in nets:
             raise ValueError(f"{path}: no coarse and fine stage weights")
         return cls(nets["coarse"], nets.get("mid"), nets["fine"], threads=threads, **options)

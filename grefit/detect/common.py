@@ -52,10 +52,12 @@ def as_batch(images, min_size=1):
     except ValueError:  # a ragged list: images of different sizes
         raise ValueError("images must be one (H, W, 3) image or a batch of images of one size, "
                          "got a list of arrays of different shapes") from None
+    shape = a.shape  # as given: a grey (480, 640, 1) image was reported as (1, 480, 640, 1)
     if a.ndim == 3:
         a = a[None]
     if a.ndim != 4 or a.shape[-1] != 3:
-        raise ValueError(f"images must be (H, W, 3) or (B, H, W, 3) RGB, got shape {a.shape}")
+        hint = " (grey or RGBA images: convert to RGB, e.g. cv2.cvtColor)" if a.ndim in (2, 4) else ""
+        raise ValueError(f"images must be (H, W, 3) or (B, H, W, 3) RGB, got shape {shape}{hint}")
     if a.dtype != np.uint8:
         raise ValueError(f"images must be uint8, got {a.dtype}")
     h, w = a.shape[1:3]

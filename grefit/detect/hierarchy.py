@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import time
+import zipfile
 
 import cv2
 import numpy as np
@@ -72,13 +73,24 @@ class LLMDetector:
         path = DEFAULT_LLM_WEIGHTS if path is None else os.fspath(path)
         if not os.path.exists(path):
             raise FileNotFoundError(f"no LLM detector weights at {path}: run tools/train_detector.py")
-        with np.load(path, allow_pickle=False) as z:
-            if str(z["format"]) != FORMAT:
-                raise ValueError(f"{path}: not a {FORMAT} file")
-            pcas = [PCA.from_arrays(z, f"p{i}_") for i in range(3)]
-            net0 = LocalLinearMap.from_arrays(z, "l0_")
-            nets1 = [LocalLinearMap.from_arrays(z, f"l1_{k}_") for k in range(N_TIPS)]
-            nets2 = [LocalLinearMap.from_arrays(z, f"l2_{k}_") for k in range(N_TIPS)]
+        try:  # another file was numpy's pickle refusal, a zip error or a KeyError for a missing array
+            z = np.load(path, allow_pickle=False)
+            if not hasattr(z, "files"):  # a .npy file: one array, no archive
+                raise ValueError(f"{path}: not a {FORMAT} file (a single array, not an .npz archive)")
+            with z:
+                fmt = str(z["format"]) if "format" in z.files else None
+                if fmt != FORMAT:
+                    raise ValueError(f"{path}: not a {FORMAT} file (LLM detector weights of tools/train_detector.py)")
+                pcas = [PCA.from_arrays(z, f"p{i}_") for i in range(3)]
+                net0 = LocalLinearMap.from_arrays(z, "l0_")
+                nets1 = [LocalLinearMap.from_arrays(z, f"l1_{k}_") for k in range(N_TIPS)]
+                nets2 = [LocalLinearMap.from_arrays(z, f"l2_{k}_") for k in range(N_TIPS)]
+        except ValueError as e:
+            if str(e).startswith(f"{path}: "):
+                raise
+            raise ValueError(f"{path}: not a {FORMAT} file ({e})") from None
+        except (OSError, KeyError, EOFError, zipfile.BadZipFile) as e:
+            raise ValueError(f"{path}: not a {FORMAT} file ({type(e).__name__}: {e})") from None
         return cls(pcas, net0, nets1, nets2)
 
     def save(self, path):

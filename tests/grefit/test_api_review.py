@@ -168,3 +168,33 @@ def test_rectify_alpha_is_checked():
     np.testing.assert_array_equal(rig.rectify(alpha=np.float64(1.0)).P1, rig.rectify(alpha=1).P1)
 
 
+# -- grefit.detect ----------------------------------------------------------------------------------------------
+
+
+def test_detectors_name_a_file_that_holds_no_weights(tmp_path):
+    from grefit.detect import CNNDetector, LLMDetector
+    from grefit.detect.cnn import DEFAULT_WEIGHTS
+    from grefit.detect.hierarchy import DEFAULT_LLM_WEIGHTS
+
+    junk = tmp_path / "junk.bin"
+    junk.write_text("not weights")
+    array = tmp_path / "one.npy"
+    np.save(array, np.zeros(3))
+    tensor = tmp_path / "tensor.pt"
+    torch.save(torch.zeros(3), tensor)
+    # torch's unpickler / zip reader, numpy's pickle refusal or a KeyError came out before
+    for path in (junk, DEFAULT_LLM_WEIGHTS, tensor, tmp_path):
+        with pytest.raises(ValueError, match=rf"{path}: not CNN detector weights"):
+            CNNDetector.load(path)
+    for path in (junk, DEFAULT_WEIGHTS, array, tmp_path):
+        with pytest.raises(ValueError, match=rf"{path}: not a grefit-llm-detector-1 file"):
+            LLMDetector.load(path)
+
+
+def test_as_batch_reports_the_shape_it_was_given():
+    with pytest.raises(ValueError, match=r"got shape \(48, 64, 1\) \(grey or RGBA"):
+        as_batch(np.zeros((48, 64, 1), np.uint8))
+    with pytest.raises(ValueError, match=r"got shape \(48, 64\) \(grey or RGBA"):
+        as_batch(np.zeros((48, 64), np.uint8))
+
+
