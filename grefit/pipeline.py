@@ -304,7 +304,19 @@ class Pipeline:
     def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None,
                  tip_depth_mix=None, refine=0, right_check=True, stereo_mode=DEFAULT_STEREO_MODE):
         from .hand import HandModel
+        from .rig import PalmPose, StereoRig
 
+        # each was an AttributeError from deep inside (HandPosture, depth_range_for, the first process call)
+        if not isinstance(rig, StereoRig):
+            raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
+        if not isinstance(palm_pose, PalmPose):
+            raise TypeError(f"palm_pose must be a grefit.rig.PalmPose, got {type(palm_pose).__name__}")
+        if posture is not None and not isinstance(posture, HandPosture):
+            raise TypeError(f"posture must be a grefit.posture.HandPosture or None, got {type(posture).__name__}")
+        if hand is not None and not isinstance(hand, HandModel):
+            raise TypeError(f"hand must be a grefit.hand.HandModel or None, got {type(hand).__name__}")
+        if detector is not None and not callable(getattr(detector, "detect", None)):
+            raise TypeError(f"detector must have a detect(images) method, got {type(detector).__name__}")
         self.rig = rig
         self.palm_pose = palm_pose
         self.detector = detector

@@ -49,7 +49,7 @@ import numpy as np
 
 import psom
 
-from ._arrays import is_whole
+from ._arrays import is_real, is_whole
 from .hand import JOINT_NAMES
 
 __all__ = ["HandPosture", "PostureResult", "PostureTracker", "mono_couple", "finger_joint_index",
@@ -222,8 +222,8 @@ class HandPosture:
     search : dict, optional
         Keyword arguments of :meth:`psom.PSOM.complete` (default :data:`SEARCH`).
     rig, palm_pose : optional
-        A :class:`grefit.rig.StereoRig` and :class:`grefit.rig.PalmPose`: with
-        both, the embedding also holds the stereo-observed point and the
+        A :class:`grefit.rig.StereoRig` and :class:`grefit.rig.PalmPose`
+        (both or neither; ``ValueError`` for one alone): with both, the embedding also holds the stereo-observed point and the
         left-image pixel of the fingertip at this palm pose, and
         :meth:`solve_observed` and :meth:`solve_mono` become available.
     tip_depth_mix : float
@@ -249,7 +249,21 @@ class HandPosture:
     def __init__(self, hand_model, nodes=DEFAULT_NODES, node_kind="chebyshev", margin=None, rig=None, palm_pose=None,
                  search=None, tip_depth_mix=0.0):
         from .hand import FINGERS
+        from .rig import PalmPose, StereoRig
 
+        # 185 or None failed as "'int' object has no attribute 'limits_deg'"
+        missing = [a for a in ("limits_deg", "finger_tip", "fingertips", "forward", "couple", "radii")
+                   if not hasattr(hand_model, a)]
+        if missing:
+            raise TypeError(f"hand_model must be a grefit.hand.HandModel, got {type(hand_model).__name__} "
+                            f"(no {', '.join(missing)})")
+        if rig is not None and not isinstance(rig, StereoRig):
+            raise TypeError(f"rig must be a grefit.rig.StereoRig or None, got {type(rig).__name__}")
+        if palm_pose is not None and not isinstance(palm_pose, PalmPose):
+            raise TypeError(f"palm_pose must be a grefit.rig.PalmPose or None, got {type(palm_pose).__name__}")
+        if (rig is None) != (palm_pose is None):  # one of the two built an unplaced posture without a word
+            raise ValueError("rig and palm_pose go together: give both (for solve_observed, solve_mono and "
+                             "solve_fused) or neither")
         self.hand = hand_model
         self.search = dict(SEARCH if search is None else search)
         self.search_mono = dict(SEARCH_MONO if search is None else search)
@@ -267,6 +281,8 @@ class HandPosture:
         self.node_kind = node_kind
         self.placed = rig is not None and palm_pose is not None
         self.rig, self.palm_pose = rig, palm_pose
+        if not is_real(tip_depth_mix) or not np.isfinite(tip_depth_mix):
+            raise ValueError(f"tip_depth_mix must be a finite number, got {tip_depth_mix!r}")
         self.tip_depth_mix = float(tip_depth_mix)
         if self.placed:
             rect = rig.rectify()
@@ -276,6 +292,8 @@ class HandPosture:
         unit_axes = [make(n, 0.0, 1.0) for n in self.nodes]
         if margin is None:
             margin = max(float(a[0] / (a[-1] - a[0])) for a in unit_axes)
+        elif not is_real(margin):  # "a" was float()'s error
+            raise ValueError(f"margin must be a number (a fraction of each axis' node span), got {margin!r}")
         self.margin = float(margin)
         self.nets = []
         for f in range(5):
@@ -628,8 +646,11 @@ class PostureTracker:
             measurements = np.asarray(measurements)[None]
             found = np.asarray(found)[None] if np.ndim(found) == 1 else found
         found = np.asarray(found, dtype=bool)
-        solve = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
-                 "fused": self.posture.solve_fused, "mono": self.posture.solve_mono}[mode or self.mode]
+        solvers = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
+                   "fused": self.posture.solve_fused, "mono": self.posture.solve_mono}
+        if (mode or self.mode) not in solvers:  # it was a bare KeyError
+            raise ValueError(f"mode must be 'tip', 'observed', 'fused' or 'mono', got {mode!r}")
+        solve = solvers[mode or self.mode]
         cold = solve(measurements, found=found, prev_angles=self.last_angles, max_restarts=0)
         B = cold.found.shape[0]
         own = np.where(cold.found[..., None], cold.s, np.nan)  # each frame's cold best match

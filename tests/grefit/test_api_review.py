@@ -198,3 +198,36 @@ def test_as_batch_reports_the_shape_it_was_given():
         as_batch(np.zeros((48, 64), np.uint8))
 
 
+# -- grefit.posture / grefit.pipeline ------------------------------------------------------------------------------
+
+
+def test_hand_posture_checks_its_parts():
+    for bad in (185, None):  # "'int' object has no attribute 'limits_deg'"
+        with pytest.raises(TypeError, match="hand_model must be a grefit.hand.HandModel"):
+            HandPosture(bad)
+    with pytest.raises(TypeError, match="rig must be a grefit.rig.StereoRig"):
+        HandPosture(HAND, rig="data/rig.yaml", palm_pose=default_palm_pose())
+    with pytest.raises(TypeError, match="palm_pose must be a grefit.rig.PalmPose"):
+        HandPosture(HAND, rig=default_rig(), palm_pose=np.eye(4))
+    # a rig alone built an unplaced posture: solve_mono then said "needs rig and palm_pose" about a given rig
+    with pytest.raises(ValueError, match="rig and palm_pose go together"):
+        HandPosture(HAND, rig=default_rig())
+    for name in ("margin", "tip_depth_mix"):
+        with pytest.raises(ValueError, match=name):
+            HandPosture(HAND, **{name: "a"})
+    with pytest.raises(ValueError, match="mode must be 'tip'"):
+        PostureTracker(HandPosture(HAND)).update(np.zeros((1, 5, 3)), np.ones((1, 5), bool), mode="stereo")
+
+
+def test_pipeline_checks_its_parts():
+    from grefit.pipeline import Pipeline
+
+    rig, pose = default_rig(), default_palm_pose()
+    cases = [((rig, None), {}, "palm_pose must be a grefit.rig.PalmPose"),
+             (("data/rig.yaml", pose), {}, "rig must be a grefit.rig.StereoRig"),
+             ((rig, pose), {"hand": 185}, "hand must be a grefit.hand.HandModel"),
+             ((rig, pose), {"posture": "psoms"}, "posture must be a grefit.posture.HandPosture"),
+             ((rig, pose), {"detector": object()}, r"detector must have a detect\(images\) method")]
+    for args, kwargs, message in cases:
+        with pytest.raises(TypeError, match=message):
+            Pipeline(*args, **kwargs)
