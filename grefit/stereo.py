@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 import scipy.fft as sfft
 
-from ._arrays import float_array, whole_number
+from ._arrays import float_array, is_real, whole_number
 
 __all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera", "depth_range_for", "EPIPOLAR_PX", "STEREO_MODES",
            "DEFAULT_STEREO_MODE"]
@@ -105,15 +105,30 @@ class StereoMeasurement:
     rectified_px: np.ndarray
 
 
+def _pose_and_points(points, palm_pose, name):
+    """``palm_pose`` checked and ``points`` as a float (..., 3) array; TypeError / ValueError naming them.
+
+    (None was "'NoneType' object has no attribute 't'", (5, 2) points numpy's broadcast error.)
+    """
+    from .rig import PalmPose
+
+    if not isinstance(palm_pose, PalmPose):
+        raise TypeError(f"palm_pose must be a grefit.rig.PalmPose, got {type(palm_pose).__name__}")
+    P = float_array(points, name, kinds="biuf")
+    if P.ndim == 0 or P.shape[-1] != 3:
+        raise ValueError(f"{name} must have shape (..., 3), got {P.shape}")
+    return P
+
+
 def to_hand(points_cam, palm_pose):
     """Left-camera points (..., 3) -> hand frame (..., 3): ``R^T (X - t)``."""
-    P = np.asarray(points_cam, dtype=np.float64)
+    P = _pose_and_points(points_cam, palm_pose, "points_cam")
     return (P - palm_pose.t) @ palm_pose.R
 
 
 def to_camera(points_hand, palm_pose):
     """Hand-frame points (..., 3) -> left camera frame (..., 3): ``R X + t``."""
-    P = np.asarray(points_hand, dtype=np.float64)
+    P = _pose_and_points(points_hand, palm_pose, "points_hand")
     return P @ palm_pose.R.T + palm_pose.t
 
 
@@ -124,6 +139,7 @@ def depth_range_for(palm_pose, reach=0.22, near=0.08):
     reaches about 0.19 m), so the hand lies within that distance of the palm
     placement's depth; never nearer than ``near``.
     """
+    _pose_and_points(np.zeros(3), palm_pose, "points")
     z = float(palm_pose.t[2])
     if not z + reach > near:
         raise ValueError(f"palm_pose puts the hand behind the left camera (palm depth t z = {z:g} m): no depth to search")
@@ -211,6 +227,14 @@ class TipStereo:
         self.depth_range = (zmin, zmax)
         self.d_lo = int(np.floor(max(0.0, self.fB / zmax + self.doff))) - 2
         self.d_hi = int(np.ceil(self.fB / zmin + self.doff)) + 2
+        # a string was float()'s message; NaN or a negative tolerance refused every match without a word
+        for name, v, least in (("lr_tol", lr_tol, 0.0), ("inset", inset, 0.0), ("min_texture", min_texture, 0.0),
+                               ("near_margin", near_margin, 0.0), ("min_uniqueness", min_uniqueness, 0.0),
+                               ("min_score", min_score, -1.0)):
+            if not is_real(v) or not np.isfinite(v) or v < least:
+                raise ValueError(f"{name} must be a finite number >= {least:g}, got {v!r}")
+        if color_sigma is not None and (not is_real(color_sigma) or not color_sigma > 0 or not np.isfinite(color_sigma)):
+            raise ValueError(f"color_sigma must be a positive number or None, got {color_sigma!r}")
         self.lr_tol = float(lr_tol)
         self.min_score = float(min_score)
         self.color_sigma = None if color_sigma is None else float(color_sigma)
@@ -314,8 +338,8 @@ class TipStereo:
         if lp.shape != rp.shape or lp.shape[-1:] != (2,) or lp.ndim not in (2, 3):
             raise ValueError(f"left_px and right_px must both have shape (n, 2) or (B, n, 2), "
                              f"got {lp.shape} and {rp.shape}")
-        if not epipolar_px > 0:
-            raise ValueError(f"epipolar_px must be positive, got {epipolar_px!r}")
+        if not is_real(epipolar_px) or not epipolar_px > 0:  # "2" was a str-int comparison TypeError
+            raise ValueError(f"epipolar_px must be a positive number of pixels, got {epipolar_px!r}")
         B = 1 if lp.ndim == 2 else lp.shape[0]
         if lp.ndim == 2:
             lp, rp = lp[None], rp[None]
@@ -371,7 +395,8 @@ class TipStereo:
         if L.ndim == 3:
             L, Rimg = L[None], Rimg[None]
         if L.shape != Rimg.shape or L.ndim != 4 or L.shape[-1] != 3:
-            raise ValueError(f"left and right must be matching (H, W, 3) or (B, H, W, 3) images, got {L.shape} and {Rimg.shape}")
+            raise ValueError(f"left_rgb and right_rgb must be matching (H, W, 3) or (B, H, W, 3) images, "
+                             f"got {L.shape} and {Rimg.shape}")
         if L.dtype != np.uint8 or Rimg.dtype != np.uint8:
             raise ValueError(f"left_rgb and right_rgb must be uint8 images, got {L.dtype} and {Rimg.dtype}")
         if (L.shape[2], L.shape[1]) != (self.width, self.height):

@@ -231,3 +231,57 @@ def test_pipeline_checks_its_parts():
     for args, kwargs, message in cases:
         with pytest.raises(TypeError, match=message):
             Pipeline(*args, **kwargs)
+
+
+# -- grefit.stereo / grefit.evaluation ------------------------------------------------------------------------------
+
+
+def test_stereo_helpers_name_palm_pose_and_points():
+    from grefit.stereo import depth_range_for, to_camera, to_hand
+
+    pose = default_palm_pose()
+    for f in (to_hand, to_camera):
+        with pytest.raises(TypeError, match="palm_pose must be a grefit.rig.PalmPose"):
+            f(np.zeros(3), None)  # "'NoneType' object has no attribute 't'"
+        with pytest.raises(ValueError, match=r"must have shape \(\.\.\., 3\), got \(5, 2\)"):
+            f(np.zeros((5, 2)), pose)  # numpy's broadcast error
+    with pytest.raises(TypeError, match="palm_pose must be"):
+        depth_range_for(None)
+    # valid input: the two are inverse, any leading shape, as R^T (X - t) and R X + t by hand
+    X = np.random.default_rng(0).normal(size=(2, 5, 3))
+    np.testing.assert_allclose(to_camera(to_hand(X, pose), pose), X, atol=1e-15)
+    np.testing.assert_allclose(to_camera(X[0, 0], pose), pose.R @ X[0, 0] + pose.t)
+
+
+@pytest.mark.parametrize("name, bad", [("lr_tol", -1.0), ("lr_tol", "a"), ("min_score", np.nan),
+                                       ("min_uniqueness", -0.1), ("color_sigma", 0.0), ("inset", np.inf)])
+def test_tip_stereo_settings_are_checked(name, bad):
+    from grefit.stereo import TipStereo
+
+    # NaN or a negative tolerance refused every match without a word, a string was float()'s message
+    with pytest.raises(ValueError, match=name):
+        TipStereo(default_rig(), **{name: bad})
+
+
+def test_triangulate_pairs_epipolar_px_is_a_number():
+    from grefit.stereo import TipStereo
+
+    st = TipStereo(default_rig())
+    px = np.array([[320.0, 240.0]])
+    with pytest.raises(ValueError, match="epipolar_px must be a positive number"):
+        st.triangulate_pairs(px, px - [20.0, 0.0], epipolar_px="2")  # a str-int comparison TypeError
+
+
+def test_evaluate_postures_checks_its_postures():
+    from grefit.evaluation import evaluate_postures
+
+    rig, pose = default_rig(), default_palm_pose()
+    with pytest.raises(ValueError, match=r"angles must have shape \(20,\) or \(B, 20\), got \(40,\)"):
+        evaluate_postures(np.zeros(40), rig, pose, detector="oracle")  # was read as two postures
+    beyond = np.zeros((2, 20))
+    beyond[1, JOINT_NAMES.index("index_pip_flex")] = 130.0
+    # the PSOMs search within the limits: the error reported measured the limit, not the pipeline
+    with pytest.raises(ValueError, match=r"angles\[1\]: index_pip_flex = 130 deg is outside its limits \[0, 110\]"):
+        evaluate_postures(beyond, rig, pose, detector="oracle")
+    with pytest.raises(ValueError, match="batch must be >= 1"):
+        evaluate_postures(np.zeros((1, 20)), rig, pose, detector="oracle", batch=0)
