@@ -158,12 +158,39 @@ class RenderStyle:
     seed: int = 0
 
     def __post_init__(self):
+        from ._arrays import float_array, is_real, is_whole
+
         if self.background not in ("plain", "noise", "clutter"):
             raise ValueError(f"background must be plain, noise or clutter, got {self.background!r}")
+        # each was drawn as given: skin_rgb (200, 150, 120) in 8-bit units as a white hand, a negative
+        # noise_sigma as none, a zero light_dir as NaN shading, a negative seed numpy's error at the first noise
+        for name in ("skin_rgb", "background_rgb", "light_dir"):
+            v = float_array(getattr(self, name), name)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"{name} must be three finite numbers, got {getattr(self, name)!r}")
+            if name != "light_dir" and not np.all((v >= 0) & (v <= 1)):
+                raise ValueError(f"{name} must be three numbers in [0, 1] (not 0-255), got {getattr(self, name)!r}")
+            if name == "light_dir" and not np.linalg.norm(v) > 0:
+                raise ValueError(f"light_dir must be a direction (not zero), got {self.light_dir!r}")
+        if not is_real(self.ambient) or not 0 <= self.ambient <= 1:
+            raise ValueError(f"ambient must be a fraction in [0, 1], got {self.ambient!r}")
+        for name in ("noise_sigma", "blur_sigma", "specular"):
+            v = getattr(self, name)
+            if not is_real(v) or not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not is_whole(self.seed) or self.seed < 0:
+            raise ValueError(f"seed must be a whole number >= 0, got {self.seed!r}")
+        object.__setattr__(self, "seed", int(self.seed))  # 3.0: numpy's generators take integers only
 
     @classmethod
     def random(cls, rng, **overrides):
-        """A random style for training data: skin tone, light, background, noise, blur."""
+        """A random style for training data: skin tone, light, background, noise, blur.
+
+        ``rng``: a numpy Generator or a seed; ``overrides``: fields set as given.
+        """
+        from ._arrays import generator
+
+        rng = generator(rng)  # None or a seed was "'int' object has no attribute 'uniform'"
         tone = rng.uniform(0.0, 1.0)
         skin = np.array([0.95, 0.78, 0.67]) * (1 - tone) + np.array([0.45, 0.30, 0.22]) * tone
         light = rng.normal(size=3) * [0.6, 0.6, 0.3] + [0.0, -0.3, -1.0]

@@ -285,3 +285,29 @@ def test_evaluate_postures_checks_its_postures():
         evaluate_postures(beyond, rig, pose, detector="oracle")
     with pytest.raises(ValueError, match="batch must be >= 1"):
         evaluate_postures(np.zeros((1, 20)), rig, pose, detector="oracle", batch=0)
+
+
+# -- grefit.render.RenderStyle ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("field, bad", [("skin_rgb", (200, 150, 120)), ("background_rgb", (0.2, 0.2)),
+                                        ("light_dir", (0, 0, 0)), ("ambient", 2.0), ("noise_sigma", -1.0),
+                                        ("blur_sigma", np.nan), ("specular", "0.1"), ("seed", -1), ("seed", 1.5)])
+def test_render_style_fields_are_checked(field, bad):
+    from grefit.render import RenderStyle
+
+    # skin_rgb in 8-bit units rendered a white hand, a negative noise_sigma no noise, a zero light NaN shading
+    with pytest.raises(ValueError, match=field):
+        RenderStyle(**{field: bad})
+
+
+def test_render_style_random_takes_a_seed_and_whole_float_seeds_work(renderer):
+    from grefit.render import RenderStyle
+
+    assert RenderStyle.random(7) == RenderStyle.random(np.random.default_rng(7))  # 7 was an AttributeError
+    with pytest.raises(TypeError, match="rng must be"):
+        RenderStyle.random(None)
+    # seed 3.0 reached numpy's default_rng as a float at the first noisy render
+    a = renderer.render(np.zeros(20), default_rig(), style=RenderStyle(noise_sigma=3.0, seed=3.0)).rgb
+    b = renderer.render(np.zeros(20), default_rig(), style=RenderStyle(noise_sigma=3.0, seed=3)).rgb
+    np.testing.assert_array_equal(a, b)
