@@ -113,7 +113,7 @@ class LabelsDetector:
     ----------
     path : labels.json of ``grefit synth``
     start : int
-        Frame number of the first image it will be given.
+        Frame number (>= 0) of the first image it will be given.
 
     Attributes
     ----------
@@ -141,15 +141,18 @@ class LabelsDetector:
             self.hand_length_mm = None if L is None else float(L)
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{path}: not a grefit synth labels file ({type(e).__name__}: {e})") from None
-        self.i = int(start)
+        # -1 gave the first image the last frame's labels (numpy's negative index), 1.5 was cut to 1
+        self.i = whole_number(start, "start")
+        if self.i < 0:
+            raise ValueError(f"start must be a frame number >= 0, got {start!r}")
         self._last = np.zeros(0, int)
 
     def detect(self, images):
         b = np.asarray(images).reshape(-1, *np.shape(images)[-3:]).shape[0]
         idx = np.arange(self.i, self.i + b)
-        self.i += b
-        if idx[-1] >= len(self.xy):
+        if b and idx[-1] >= len(self.xy):  # (an empty batch was an IndexError)
             raise ValueError(f"the labels hold {len(self.xy)} frames, the video has more")
+        self.i += b  # after the check: a refused call leaves the next frame where it was
         self._last = idx
         return self._detections(self.xy[idx], self.visible[idx].astype(float), np.ones(b, bool))
 

@@ -311,3 +311,33 @@ def test_render_style_random_takes_a_seed_and_whole_float_seeds_work(renderer):
     a = renderer.render(np.zeros(20), default_rig(), style=RenderStyle(noise_sigma=3.0, seed=3.0)).rgb
     b = renderer.render(np.zeros(20), default_rig(), style=RenderStyle(noise_sigma=3.0, seed=3)).rgb
     np.testing.assert_array_equal(a, b)
+
+
+# -- grefit.pipeline.LabelsDetector ----------------------------------------------------------------------------
+
+
+def test_labels_detector_start_and_cursor(tmp_path, renderer):
+    import json
+
+    from grefit.pipeline import LabelsDetector
+    from grefit.synth import label_to_json, random_postures, render_stereo
+
+    rig, pose = default_rig(), default_palm_pose()
+    frames = [label_to_json(render_stereo(a, rig, pose, renderer=renderer)[2], frame=i)
+              for i, a in enumerate(random_postures(3, 0))]
+    path = tmp_path / "labels.json"
+    path.write_text(json.dumps({"frames": frames}))
+    images = np.zeros((2, 480, 640, 3), np.uint8)
+    # start=-1 gave the first image the last frame's labels (a negative index), 1.5 was cut to 1
+    for bad in (-1, 1.5):
+        with pytest.raises(ValueError, match="start must be"):
+            LabelsDetector(path, start=bad)
+    det = LabelsDetector(path, start=np.int64(1))
+    np.testing.assert_allclose(det.detect(images).xy, [f["pixels_left"] for f in frames[1:]])
+    assert det.detect(images[:0]).xy.shape == (0, 5, 2)  # an empty batch was an IndexError
+    det = LabelsDetector(path)
+    det.detect(images)
+    with pytest.raises(ValueError, match="the labels hold 3 frames"):
+        det.detect(images)
+    # the refused call did not move the cursor: the third frame is still next
+    np.testing.assert_allclose(det.detect(images[:1]).xy[0], frames[2]["pixels_left"])
