@@ -6,7 +6,7 @@ import numbers
 
 import numpy as np
 
-__all__ = ["float_array", "is_real", "is_whole", "whole_number", "generator"]
+__all__ = ["float_array", "flag_array", "is_real", "is_whole", "whole_number", "generator"]
 
 
 def float_array(a, name, unit=None, kinds="iuf"):
@@ -23,6 +23,21 @@ def float_array(a, name, unit=None, kinds="iuf"):
         what = f" ({unit})" if unit else ""
         raise TypeError(f"{name} must be an array of numbers{what}, got {type(a).__name__} of dtype {raw.dtype}")
     return raw.astype(np.float64, copy=False)
+
+
+def flag_array(a, name):
+    """``a`` as a bool array; ``ValueError`` naming ``name`` unless it holds booleans or only 0s and 1s.
+
+    (``np.asarray(conf, bool)`` turned confidences such as 0.2 into True.)
+    """
+    raw = np.asarray(a)
+    if raw.dtype.kind == "b":
+        return raw
+    if raw.dtype.kind not in "iuf" or not np.all((raw == 0) | (raw == 1)):
+        raise ValueError(f"{name} must hold booleans (True/False or 0/1), got dtype {raw.dtype}"
+                         + ("" if raw.dtype.kind not in "iuf" else " with other values (confidences? compare them "
+                            "with a threshold)"))
+    return raw.astype(bool)
 
 
 def is_real(v):

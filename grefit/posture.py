@@ -49,7 +49,7 @@ import numpy as np
 
 import psom
 
-from ._arrays import is_real, is_whole
+from ._arrays import flag_array, is_real, is_whole
 from .hand import JOINT_NAMES
 
 __all__ = ["HandPosture", "PostureResult", "PostureTracker", "mono_couple", "finger_joint_index",
@@ -645,7 +645,7 @@ class PostureTracker:
         if single:
             measurements = np.asarray(measurements)[None]
             found = np.asarray(found)[None] if np.ndim(found) == 1 else found
-        found = np.asarray(found, dtype=bool)
+        found = flag_array(found, "found")
         solvers = {"tip": self.posture.solve, "observed": self.posture.solve_observed,
                    "fused": self.posture.solve_fused, "mono": self.posture.solve_mono}
         if (mode or self.mode) not in solvers:  # it was a bare KeyError
@@ -720,10 +720,13 @@ def _batch(a, shape, name):
 
 def _like(a, B, shape, name, dtype=float):
     """An optional per-frame argument of shape ``shape`` or (B, *shape) broadcast to (B, *shape)."""
-    try:
-        x = np.asarray(a, dtype=dtype)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be an array of numbers") from None
+    if dtype is bool:
+        x = flag_array(a, name)
+    else:
+        try:
+            x = np.asarray(a, dtype=dtype)
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must be an array of numbers") from None
     if x.shape not in (shape, (1,) + shape, (B,) + shape):
         raise ValueError(f"{name} must have shape {shape} or (B, {', '.join(map(str, shape))}) with B = {B}, "
                          f"got {x.shape}")

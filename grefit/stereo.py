@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 import scipy.fft as sfft
 
-from ._arrays import float_array, is_real, whole_number
+from ._arrays import flag_array, float_array, is_real, whole_number
 
 __all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera", "depth_range_for", "EPIPOLAR_PX", "STEREO_MODES",
            "DEFAULT_STEREO_MODE"]
@@ -159,7 +159,7 @@ def _rows(a, k, name):
 
 def _per_tip(a, B, nt, name, dtype=bool):
     """A per-tip array of shape (n,) or (B, n) broadcast to (B, n); ``ValueError`` naming ``name`` otherwise."""
-    x = np.asarray(a, dtype=dtype)
+    x = flag_array(a, name) if dtype is bool else np.asarray(a, dtype=dtype)
     if x.shape not in ((nt,), (B, nt)):
         raise ValueError(f"{name} must have shape (n,) or (B, n) = ({B}, {nt}), got {x.shape}")
     return np.broadcast_to(x, (B, nt))

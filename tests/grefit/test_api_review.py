@@ -341,3 +341,26 @@ def test_labels_detector_start_and_cursor(tmp_path, renderer):
         det.detect(images)
     # the refused call did not move the cursor: the third frame is still next
     np.testing.assert_allclose(det.detect(images[:1]).xy[0], frames[2]["pixels_left"])
+
+
+# -- per-tip flags ------------------------------------------------------------------------------------------------
+
+
+def test_found_and_valid_flags_refuse_confidences():
+    from grefit.stereo import TipStereo
+
+    posture = HandPosture(HAND)
+    tips = HAND.fingertips(np.zeros(20))
+    conf = np.array([0.9, 0.2, 0.0, 0.7, 0.4])  # np.asarray(conf, bool) counted 0.2 and 0.4 as found
+    with pytest.raises(ValueError, match="found must hold booleans"):
+        posture.solve(tips, found=conf)
+    with pytest.raises(ValueError, match="found must hold booleans"):
+        PostureTracker(posture).update(tips[None], conf[None])
+    px = np.full((5, 2), 300.0)
+    with pytest.raises(ValueError, match="valid must hold booleans"):
+        TipStereo(default_rig()).triangulate_pairs(px, px - [20.0, 0.0], valid=conf)
+    # 0/1 integers are flags: the same answer as booleans
+    flags = np.array([1, 0, 0, 1, 0])
+    np.testing.assert_array_equal(posture.solve(tips, found=flags).found, flags.astype(bool))
+    np.testing.assert_array_equal(posture.solve(tips, found=flags).angles_deg,
+                                  posture.solve(tips, found=flags.astype(bool)).angles_deg)
