@@ -113,7 +113,7 @@ class LabelsDetector:
     ----------
     path : labels.json of ``grefit synth``
     start : int
-        Frame number of the first image it will be given.
+        Frame number (>= 0) of the first image it will be given.
 
     Attributes
     ----------
@@ -141,15 +141,18 @@ class LabelsDetector:
             self.hand_length_mm = None if L is None else float(L)
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{path}: not a grefit synth labels file ({type(e).__name__}: {e})") from None
-        self.i = int(start)
+        # -1 gave the first image the last frame's labels (numpy's negative index), 1.5 was cut to 1
+        self.i = whole_number(start, "start")
+        if self.i < 0:
+            raise ValueError(f"start must be a frame number >= 0, got {start!r}")
         self._last = np.zeros(0, int)
 
     def detect(self, images):
         b = np.asarray(images).reshape(-1, *np.shape(images)[-3:]).shape[0]
         idx = np.arange(self.i, self.i + b)
-        self.i += b
-        if idx[-1] >= len(self.xy):
+        if b and idx[-1] >= len(self.xy):  # (an empty batch was an IndexError)
             raise ValueError(f"the labels hold {len(self.xy)} frames, the video has more")
+        self.i += b  # after the check: a refused call leaves the next frame where it was
         self._last = idx
         return self._detections(self.xy[idx], self.visible[idx].astype(float), np.ones(b, bool))
 
@@ -304,7 +307,19 @@ class Pipeline:
     def __init__(self, rig, palm_pose, detector=None, hand=None, mono=False, stereo_options=None, posture=None,
                  tip_depth_mix=None, refine=0, right_check=True, stereo_mode=DEFAULT_STEREO_MODE):
         from .hand import HandModel
+        from .rig import PalmPose, StereoRig
 
+        # each was an AttributeError from deep inside (HandPosture, depth_range_for, the first process call)
+        if not isinstance(rig, StereoRig):
+            raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
+        if not isinstance(palm_pose, PalmPose):
+            raise TypeError(f"palm_pose must be a grefit.rig.PalmPose, got {type(palm_pose).__name__}")
+        if posture is not None and not isinstance(posture, HandPosture):
+            raise TypeError(f"posture must be a grefit.posture.HandPosture or None, got {type(posture).__name__}")
+        if hand is not None and not isinstance(hand, HandModel):
+            raise TypeError(f"hand must be a grefit.hand.HandModel or None, got {type(hand).__name__}")
+        if detector is not None and not callable(getattr(detector, "detect", None)):
+            raise TypeError(f"detector must have a detect(images) method, got {type(detector).__name__}")
         self.rig = rig
         self.palm_pose = palm_pose
         self.detector = detector
