@@ -64,3 +64,24 @@ def test_tool_help(tool, capsys, load_tool):
     out = capsys.readouterr().out
     assert e.value.code == 0 and out.startswith("usage:")
     assert not out.split("\n\n")[1].startswith("options:"), "no description under the usage"
+
+
+PYTHON_BLOCKS = re.findall(r"```python\n(.*?)```", README, re.S)
+
+
+@pytest.mark.parametrize("i", range(len(PYTHON_BLOCKS)))
+def test_readme_python_block_runs_as_written(i, tmp_path):
+    """A new user pastes each python block as it stands: every name it uses is defined in it."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    env.setdefault("__EGL_VENDOR_LIBRARY_FILENAMES", "/usr/share/glvnd/egl_vendor.d/50_mesa.json")
+    run = subprocess.run([sys.executable, "-c", PYTHON_BLOCKS[i]], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+
+
+def test_readme_has_python_blocks():
+    assert len(PYTHON_BLOCKS) >= 3
