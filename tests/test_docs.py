@@ -85,3 +85,28 @@ def test_readme_python_block_runs_as_written(i, tmp_path):
 
 def test_readme_has_python_blocks():
     assert len(PYTHON_BLOCKS) >= 3
+
+
+TRAIN_COMMANDS = [" ".join(c.split()) for c in re.findall(r"`(?:python )?tools/train_detector\.py ([^`]*)`", README)]
+
+
+class _Reached(Exception):
+    pass
+
+
+@pytest.mark.parametrize("argv", [c for c in TRAIN_COMMANDS if "--force" not in c])
+def test_readme_train_detector_commands_pass_the_overwrite_check(argv, load_tool, monkeypatch):
+    """A retraining command the README shows without --force must get past the refusal to replace data/."""
+    import grefit.detect.data as data
+
+    def reached(*a, **k):
+        raise _Reached
+
+    monkeypatch.setattr(data, "render_dataset", reached)  # stop where the work would start
+    argv = argv.replace("RIG.yaml", str(ROOT / "data" / "rig.yaml")).split()
+    with pytest.raises(_Reached):
+        load_tool("train_detector").main(argv)
+
+
+def test_readme_shows_train_detector_commands():
+    assert any("--resume" in c for c in TRAIN_COMMANDS)
