@@ -8,7 +8,8 @@ Writes
   finger_fig83.png       error, NRMS and time per query vs knots per axis, every method, random set (Fig. 8.3)
   finger_fig83_grid.png  the same on the joint-grid set
   finger_compare.json    the `psom finger --compare --json` table the figures and tables come from
-and refreshes the generated tables in finger.md (between the finger-tables markers).
+and refreshes the generated tables in finger.md (between the finger-tables markers), and with
+the repository's docs/ as --out the README's copy of them.
 Existing figures and JSON are kept unless --force; every file is written atomically.
 
 The comparison trains 3 MLPs x 3 seeds for every n: several minutes on two
@@ -36,6 +37,10 @@ FIGURES = ("finger_fig7ab.png", "finger_fig7cde.png", "finger_fig83.png", "finge
 TABLE = "finger_compare.json"
 
 START, END = "<!-- finger-tables:start -->", "<!-- finger-tables:end -->"
+#: README.md composes its finger section from docs/finger.md (tests/test_docs.py checks they agree):
+#: refreshing the repository's docs/finger.md refreshes the README's copy of the tables too
+DOCS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "docs")
+README = os.path.join(DOCS, "..", "README.md")
 
 
 def _row(rows, test, method, n, nodes="equidistant", local=None):
@@ -195,6 +200,8 @@ def main(argv=None):
     md = os.path.join(args.out, "finger.md")
     if refresh_markdown(md, text):
         print(f"tables refreshed in {md}")
+        if os.path.isdir(DOCS) and os.path.samefile(args.out, DOCS) and refresh_markdown(README, text):
+            print(f"tables refreshed in {README}")
     else:
         print(text)
     print(f"done in {time.perf_counter() - t0:.0f} s")

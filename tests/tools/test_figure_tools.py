@@ -121,3 +121,25 @@ def test_bench_pipeline_json_is_the_only_stdout(tmp_path, capsys, load_tool):
                                              "labels", "--clip", str(clip), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["frames"] == 2 and report["detector"] == "labels"
+
+
+def test_finger_figures_refresh_the_readme_copy_of_the_tables(tmp_path, load_tool):
+    """README.md must equal docs/finger.md (tests/test_docs.py): refreshing docs/ refreshes both copies."""
+    mod = load_tool("finger_figures")
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    stale = f"before\n{mod.START}\nstale tables\n{mod.END}\nafter\n"
+    (docs / "finger.md").write_text(stale)
+    (tmp_path / "README.md").write_text("# title\n" + stale)
+    mod.DOCS, mod.README = str(docs), str(tmp_path / "README.md")
+    assert mod.main(["--out", str(docs), "--from-json", str(ROOT / "docs" / "finger_compare.json")]) == 0
+    doc, readme = (docs / "finger.md").read_text(), (tmp_path / "README.md").read_text()
+    assert "stale tables" not in doc and readme == "# title\n" + doc
+    # another --out folder leaves the README alone
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "finger.md").write_text(stale)
+    (tmp_path / "README.md").write_text("# title\n" + stale)
+    assert mod.main(["--out", str(other), "--from-json", str(ROOT / "docs" / "finger_compare.json")]) == 0
+    assert "stale tables" not in (other / "finger.md").read_text()
+    assert (tmp_path / "README.md").read_text() == "# title\n" + stale
