@@ -88,7 +88,7 @@ class PSOM:
         axes : sequence of m (n_i,) arrays
         func : callable ``(N, m) -> (N, d)``
             Evaluated once on all node positions (C order).
-        **kwargs : passed to the constructor (``margin``, ``window``).
+        **kwargs : passed to the constructor (``margin``; for :class:`LocalPSOM` also ``window``, ``max_shifts``).
         """
         axes = validate_axes(axes)
         if not callable(func):

@@ -94,9 +94,9 @@ class _Reached(Exception):
     pass
 
 
-@pytest.mark.parametrize("argv", [c for c in TRAIN_COMMANDS if "--force" not in c])
+@pytest.mark.parametrize("argv", TRAIN_COMMANDS)
 def test_readme_train_detector_commands_pass_the_overwrite_check(argv, load_tool, monkeypatch):
-    """A retraining command the README shows without --force must get past the refusal to replace data/."""
+    """A retraining command the README shows must get past its argument checks and the refusal to replace data/."""
     import grefit.detect.data as data
 
     def reached(*a, **k):

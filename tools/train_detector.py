@@ -97,14 +97,16 @@ def train_cnn(args, ds, train_idx, val_idx, out, report, log):
 def _check_overwrite(ap, args, out):
     """Refuse to replace existing weights (the committed ones, by default) unless asked to."""
     targets = []
-    if args.only in ("all", "cnn") and not args.resume:  # --resume trains the --out CNN further, in place
+    if args.only in ("all", "cnn"):
         targets.append(os.path.join(out, "detector_cnn.pt"))
     if args.only in ("all", "llm"):
         targets.append(os.path.join(out, "detector_llm.npz"))
     for path in targets:
         if os.path.exists(path) and not args.force:
-            ap.error(f"{path} exists: use --force to replace it (or --out DIR to train elsewhere"
-                     f"{'' if path.endswith('.npz') else ', or --resume to train it further'})")
+            if args.resume and path.endswith(".pt"):  # it trains these weights further and replaces them
+                ap.error(f"--resume trains {path} further in place: add --force to replace it "
+                         "(or copy it into --out DIR and resume there)")
+            ap.error(f"{path} exists: use --force to replace it (or --out DIR to train elsewhere)")
 
 
 def main(argv=None):
