@@ -615,8 +615,9 @@ class TipStereo:
         sw = w.reshape(T, -1).astype(np.float64)
         tv = tmpl.reshape(T, -1).astype(np.float64)
         pos = pos.astype(np.float64).copy()
-        active = np.isfinite(pos)
-        pos[~active] = 0.0
+        finite = np.isfinite(pos)
+        pos[~finite] = 0.0
+        active = finite.copy()  # tips still moving
         span = np.arange(-2, n + 3)[None, None, :]  # the cubic taps of the columns -1..n (gradient margin)
         rows = np.arange(n)[None, :, None]
         ar = np.arange(T)[:, None, None]
@@ -640,9 +641,12 @@ class TipStereo:
                 delta = np.where(gain > 1e-3, c / gain, 0.0)
             delta = np.clip(np.nan_to_num(delta), -1.0, 1.0)
             pos = np.clip(pos + np.where(active, delta, 0.0), 1.0, Wb - n - 2.0)
-            if np.max(np.abs(delta)) < 1e-3:
+            # each tip stops on its own small step: a batch-wide test moved a converged tip on until the
+            # slowest tip of the batch converged, so its disparity depended on the tips measured beside it
+            active &= np.abs(delta) >= 1e-3
+            if not np.any(active):
                 break
-        pos[~active] = np.nan
+        pos[~finite] = np.nan
         return pos
 
 

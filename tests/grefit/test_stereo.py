@@ -280,3 +280,17 @@ def test_flat_windows_score_zero_not_round_off():
     ok = m.ok[0]
     assert ok.sum() >= 21  # 18 before: true matches lost to round-off peaks (the rest: flat templates, refused)
     np.testing.assert_allclose(m.disparity[0][ok], d, atol=0.05)
+
+
+def test_each_tip_measures_the_same_alone_or_in_a_batch(texture_pair):
+    # the Lucas-Kanade refinement stopped when the slowest tip of the whole batch converged, so a tip's
+    # disparity (and grefit process --stereo template/fused angles) depended on the tips measured beside it
+    left, right, _ = texture_pair
+    st = TipStereo(plain_rig(), depth_range=(0.3, 0.8))
+    rng = np.random.default_rng(5)
+    tips = np.c_[rng.uniform(160, 620, 12), rng.uniform(20, 460, 12)]
+    many = st.measure(left, right, tips)
+    for i in range(len(tips)):
+        one = st.measure(left, right, tips[i:i + 1])
+        for name in ("disparity", "score", "lr_error", "confidence", "ok", "points_cam"):
+            assert np.array_equal(getattr(one, name)[0, 0], getattr(many, name)[0, i], equal_nan=True), (name, i)
