@@ -66,7 +66,8 @@ class GaborBank:
         for even, odd in self.kernels:
             re = cv2.filter2D(g, cv2.CV_32F, even, borderType=cv2.BORDER_REFLECT)
             im = cv2.filter2D(g, cv2.CV_32F, odd, borderType=cv2.BORDER_REFLECT)
-            mag = cv2.magnitude(re, im)
+            # not cv2.magnitude: its IPP path rounds by the buffers' alignment, so the same image gave other bits
+            mag = np.sqrt(re * re + im * im)
             out.append(cv2.resize(mag, size, interpolation=cv2.INTER_AREA).ravel())
         return np.concatenate(out).astype(np.float32)
 

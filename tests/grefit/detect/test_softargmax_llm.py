@@ -134,3 +134,18 @@ def test_shrink_matches_one_area_resize_within_one_grey_level():
     odd = imgs[:, :90, :126]
     np.testing.assert_array_equal(shrink(odd, 4)[0],
                                   cv2.resize(odd[0], (31, 22), interpolation=cv2.INTER_AREA))
+
+
+def test_gabor_jets_are_the_same_bits_every_call():
+    # cv2.magnitude (IPP) rounded differently by the alignment of its buffers, which numpy's allocator picks
+    # anew each call: the same crop gave jets 1 ulp apart, so two runs of tools/train_detector.py (and of the
+    # LLM detector) differed, the level-1 PCA of a small training set by whole components
+    bank = GaborBank((3.0, 6.0), 4, (8, 8))
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        img = rng.integers(0, 256, (40, 40)).astype(np.uint8)
+        ref = bank.jets(img)
+        spacers = []  # held blocks of the filter outputs' size: the next allocations land at other alignments
+        for j in range(24):
+            spacers.append(np.empty(img.size * 4 + 16 * j, np.uint8))
+            assert np.array_equal(bank.jets(img), ref)
