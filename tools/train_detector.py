@@ -90,7 +90,11 @@ def train_cnn(args, ds, train_idx, val_idx, out, report, log):
         log(f"{stage}: val mean {report[stage]['val_mean_px']:.3f} px, p95 {report[stage]['val_p95_px']:.3f} px")
         pool = err
     state = {f"{stage}.{k}": v for stage, net in nets.items() for k, v in net.state_dict().items()}
-    atomic_write(path, lambda tmp: torch.save(state, tmp))
+    def save(tmp):
+        with open(tmp, "wb") as f:  # torch.save(state, tmp) named the archive after the random temporary
+            torch.save(state, f)
+
+    atomic_write(path, save)
     log(f"wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)")
 
 

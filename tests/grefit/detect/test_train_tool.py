@@ -13,3 +13,21 @@ def test_existing_weights_need_force(tmp_path, capsys, only, name, load_tool):
     assert f"{name} exists: use --force" in capsys.readouterr().err
     assert (tmp_path / name).read_bytes() == b"mine" and not (tmp_path / "cache").exists()
 
+
+
+def test_the_same_seed_trains_the_same_bytes(tmp_path, load_tool):
+    # the .pt archive was named after atomic_write's random temporary, so equal weights made other files; the
+    # LLM's Gabor jets took other bits by the alignment of cv2.magnitude's buffers (other level-1 PCA axes)
+    import torch
+
+    tool = load_tool("train_detector")
+    tiny = ["--n", "8", "--coarse-epochs", "1", "--mid-epochs", "1", "--fine-epochs", "1", "--threads", "1",
+            "--cache", str(tmp_path / "cache")]
+    threads = torch.get_num_threads()
+    try:
+        for run in ("a", "b"):
+            assert tool.main(tiny + ["--out", str(tmp_path / run)]) == 0
+    finally:
+        torch.set_num_threads(threads)
+    for name in ("detector_cnn.pt", "detector_llm.npz"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
