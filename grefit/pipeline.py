@@ -727,6 +727,7 @@ def _lk_translation(wins, tmpls, off, search, iters=6):
     taps = np.arange(-2, n + 3)  # the cubic taps of the template's grid with a margin of 1 (for gradients)
     size = wins.shape[1]
     ones = np.ones((T, n * n))
+    active = np.ones(T, bool)  # templates still moving
     for _ in range(iters):
         pos = m - (n - 1) / 2.0 + off  # where the template's first pixel sits in the window
         i0 = np.floor(pos).astype(int)
@@ -749,8 +750,11 @@ def _lk_translation(wins, tmpls, off, search, iters=6):
             step = np.where((gain > 1e-3)[:, None], sol[:, 2:] / gain[:, None], 0.0)
         # tmpl(x) ~ a S(x) + a grad S . step: the template sits at off + step
         step = np.clip(np.nan_to_num(step), -1.0, 1.0)
-        off = np.clip(off + step, -search, search)
-        if np.max(np.abs(step)) < 1e-3:
+        off = np.clip(off + np.where(active[:, None], step, 0.0), -search, search)
+        # each template stops on its own small step: a batch-wide test moved a converged one on until the
+        # slowest of the batch converged, so its shift depended on the frames batched with it
+        active &= np.abs(step).max(axis=1) >= 1e-3
+        if not np.any(active):
             break
     return off
 

@@ -125,6 +125,22 @@ def test_lucas_kanade_finds_sub_pixel_shifts():
     np.testing.assert_allclose(_lk_translation(brighter, tmpl, start, REFINE_SEARCH), true, atol=0.06)
 
 
+def test_lucas_kanade_gives_each_tip_the_same_shift_alone_or_in_a_batch():
+    # the iteration stopped when the slowest tip of the batch converged, so a tip's refined shift (and
+    # grefit evaluate --refine's figures) depended on the frames batched with it
+    from grefit.pipeline import REFINE_HALF, REFINE_SEARCH, _lk_translation
+
+    n, m = 2 * REFINE_HALF + 1, REFINE_HALF + REFINE_SEARCH
+    true = np.array([[0.3, -0.45], [-2.7, 1.2], [4.49, 3.51], [0.0, 0.0], [1.8, -3.3], [-0.6, 2.4]])
+    tmpl = np.stack([_blobs(n, (REFINE_HALF, REFINE_HALF), k) for k in range(len(true))])
+    wins = np.stack([_blobs(2 * m + 1, (m + dx, m + dy), k) for k, (dx, dy) in enumerate(true)])
+    start = np.round(true)
+    together = _lk_translation(wins, tmpl, start, REFINE_SEARCH)
+    for k in range(len(true)):
+        alone = _lk_translation(wins[k:k + 1], tmpl[k:k + 1], start[k:k + 1], REFINE_SEARCH)
+        assert np.array_equal(alone[0], together[k]), k
+
+
 def test_right_view_check_limits_the_stereo_match(rendered):
     from grefit.pipeline import RIGHT_CHECK_PX
 
