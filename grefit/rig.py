@@ -140,6 +140,14 @@ def distortion_coefficients(d, name):
     return d
 
 
+def _frozen(a):
+    """A read-only copy of ``a``: a rig's arrays shared with the caller, or edited in place, changed the
+    geometry behind its cached rectification (and past its checks) without a word."""
+    a = np.array(a, dtype=np.float64, copy=True)
+    a.flags.writeable = False
+    return a
+
+
 #: Longest stereo baseline accepted, metres: longer ones are taken for T given in millimetres or centimetres.
 MAX_BASELINE_M = 3.0
 #: Farthest hand placement accepted (PalmPose.t), metres: farther ones are taken for millimetres.
@@ -162,6 +170,9 @@ class StereoRig:
         :data:`MAX_BASELINE_M` is refused as millimetres or centimetres).
     image_size : (int, int)
         ``(width, height)`` in pixels.
+
+    The attributes ``K1 D1 K2 D2 R T`` are read-only copies (the
+    rectification is cached for them): build a new rig for another geometry.
     """
 
     def __init__(self, K1, D1, K2, D2, R, T, image_size=(640, 480)):
@@ -196,11 +207,11 @@ class StereoRig:
         a = a.reshape(shape)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} has non-finite entries")
-        return a
+        return _frozen(a)
 
     @staticmethod
     def _dist(d, name):
-        return distortion_coefficients(d, name)
+        return _frozen(distortion_coefficients(d, name))
 
     # -- geometry -------------------------------------------------------------
     @property

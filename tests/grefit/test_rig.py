@@ -169,3 +169,20 @@ def test_a_skewed_camera_matrix_is_refused():
     with pytest.raises(ValueError, match=r"K2 has a skew K\[0, 1\] = 50"):
         StereoRig(plain, np.zeros(5), K, np.zeros(5), np.eye(3), [-0.06, 0, 0])
     StereoRig(plain, np.zeros(5), plain, np.zeros(5), np.eye(3), [-0.06, 0, 0])
+
+
+def test_rig_arrays_are_its_own_and_read_only():
+    # a rig shared the caller's float64 arrays: editing them later moved the geometry behind the cached
+    # rectification and past the constructor's checks
+    base = default_rig()
+    K1 = np.array(base.K1, float)
+    T = np.array(base.T, float)
+    rig = StereoRig(K1, base.D1, base.K2, base.D2, base.R, T, base.image_size)
+    before = rig.rectify()[2].copy()  # P1
+    K1[0, 0] *= 2.0
+    T[0] *= 1000.0
+    assert rig.K1[0, 0] == base.K1[0, 0] and rig.T[0] == base.T[0]
+    np.testing.assert_array_equal(rig.rectify()[2], before)
+    for name in ("K1", "D1", "K2", "D2", "R", "T"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(rig, name)[0] = 0.0
