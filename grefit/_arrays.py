@@ -41,14 +41,25 @@ def flag_array(a, name):
 
 
 def is_real(v):
-    """Whether ``v`` is one real number: a Python or numpy int or float (not a bool, a string or an array)."""
-    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+    """Whether ``v`` is one real number: a Python or numpy int or float, or a 0-d array of one (not a bool or a string).
+
+    (A 0-d array, ``np.array(0.3)`` or ``np.asarray`` of a number, passes ``float()`` and ``np.isfinite``
+    as a float does; a ``fractions.Fraction`` does not pass ``np.isfinite`` and is no real number here.)
+    """
+    if isinstance(v, (bool, np.bool_)):
+        return False
+    if isinstance(v, (int, float, np.integer, np.floating)):
+        return True
+    return isinstance(v, np.ndarray) and v.ndim == 0 and v.dtype.kind in "iuf"
 
 
 def is_whole(v):
-    """Whether ``v`` is a whole number: an int, or a float without a fraction (not a bool, not inf or NaN)."""
-    return (not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, np.integer, float, np.floating))
-            and float(v).is_integer())
+    """Whether ``v`` is a whole number: an int, or a float without a fraction (:func:`is_real`; not inf or NaN)."""
+    if not is_real(v):
+        return False
+    if np.asarray(v).dtype.kind in "iuO":  # an integer (O: a Python int beyond int64, which float() overflows)
+        return True
+    return float(v).is_integer()
 
 
 def whole_number(v, name):
