@@ -74,8 +74,9 @@ def run(args):
     hand = hand_from_args(args)
     if not (0 < args.fps <= 1000):
         raise UsageError(f"--fps must lie in (0, 1000], got {args.fps:g}")
-    if args.noise < 0 or args.blur < 0:
-        raise UsageError("--noise and --blur must not be negative")
+    for option, v in (("--noise", args.noise), ("--blur", args.blur)):  # nan / inf were RenderStyle's traceback
+        if not (np.isfinite(v) and v >= 0):
+            raise UsageError(f"{option} must be a finite number >= 0, got {v:g}")
     out = Path(args.out_dir)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a folder")

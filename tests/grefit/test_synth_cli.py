@@ -137,6 +137,16 @@ def test_palm_behind_the_camera_and_negative_seed_are_refused(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("option, value", [("--noise", "nan"), ("--noise", "inf"), ("--blur", "nan"), ("--noise", "-1")])
+def test_non_finite_noise_and_blur_are_one_line_errors(tmp_path, capsys, option, value):
+    # NaN or inf passed the negative check and reached RenderStyle's ValueError: a traceback, and an empty
+    # output folder left behind (before RenderStyle checked its fields, NaN noise rendered garbage frames)
+    assert main(["synth", str(tmp_path / "o"), "--frames", "2", option, value]) == 2
+    err = capsys.readouterr().err
+    assert option in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
 def test_synth_quiet_has_no_progress_bar(tmp_path, capsys):
     assert main(["synth", str(tmp_path / "a"), "--frames", "2"]) == 0
     assert "synth" in capsys.readouterr().err  # the bar
