@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from ._arrays import whole_number
-from .hand import FINGERS, JOINT_NAMES, HandModel
+from .hand import FINGERS, HandModel
 from .posture import HandPosture, finger_joint_index, mono_couple
 
 __all__ = ["METRIC_KEYS", "evaluate_postures", "random_test_postures", "compare", "render_pairs"]
@@ -197,13 +197,9 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
     hand = hand or HandModel()
     # a plain reshape read (40,) as two postures and (19,) was numpy's reshape error
     angles = np.asarray(hand._as_batch(angles, name="angles")[0], dtype=float)
-    out = ~hand.within_limits(angles, tol_deg=1e-9)
-    if np.any(out):  # the PSOMs search within the limits: such a posture's error measures the limits, not GREFIT
-        i = int(np.flatnonzero(out)[0])
-        lo, hi = hand.limits_deg[:, 0], hand.limits_deg[:, 1]
-        j = int(np.flatnonzero((angles[i] < lo - 1e-9) | (angles[i] > hi + 1e-9))[0])
-        raise ValueError(f"angles[{i}]: {JOINT_NAMES[j]} = {angles[i, j]:g} deg is outside its limits "
-                         f"[{lo[j]:g}, {hi[j]:g}]")
+    out = np.flatnonzero(~hand.within_limits(angles))
+    if len(out):  # the PSOMs search within the limits: such a posture's error measures the limits, not GREFIT
+        raise ValueError(f"angles[{int(out[0])}]: {hand._outside_limits(angles[out[0]])}")
     batch = whole_number(batch, "batch")
     if batch < 1:  # 0 was range()'s 'arg 3 must not be zero'
         raise ValueError(f"batch must be >= 1, got {batch}")

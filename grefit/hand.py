@@ -289,6 +289,19 @@ class HandModel:
         lo, hi = self.limits_deg[:, 0] - tol_deg, self.limits_deg[:, 1] + tol_deg
         return np.all((a >= lo) & (a <= hi), axis=-1)
 
+    def _outside_limits(self, angles_deg, tol_deg=1e-9):
+        """The first joint of one posture (20,) degrees outside its limits, as a message, or None.
+
+        ("JOINT = v deg is outside its limits [lo, hi]": one wording for the API's and the CLI's refusals.)
+        """
+        a = _angles(angles_deg)
+        lo, hi = self.limits_deg[:, 0], self.limits_deg[:, 1]
+        bad = np.flatnonzero((a < lo - tol_deg) | (a > hi + tol_deg))
+        if not len(bad):
+            return None
+        j = int(bad[0])
+        return f"{JOINT_NAMES[j]} = {a[j]:g} deg is outside its limits [{lo[j]:g}, {hi[j]:g}]"
+
     def couple(self, angles_deg):
         """Apply the joint coupling: DIP = 2/3 PIP, thumb IP = ``THUMB_IP_PER_MCP`` · MCP.
 

@@ -170,13 +170,9 @@ def posture_from_mapping(mapping, where, hand=None):
 
 def check_limits(a, where, hand):
     """UsageError naming the first joint of ``a`` (20,) outside its limits."""
-    lo, hi = hand.limits_deg[:, 0], hand.limits_deg[:, 1]
-    bad = np.flatnonzero((a < lo - 1e-9) | (a > hi + 1e-9))
-    if len(bad):
-        j = bad[0]
-        raise UsageError(
-            f"{where}: {JOINT_NAMES[j]} = {a[j]:g} deg is outside its limits [{lo[j]:g}, {hi[j]:g}]"
-        )
+    outside = hand._outside_limits(a)
+    if outside:
+        raise UsageError(f"{where}: {outside}")
 
 
 def load_postures_json(path, hand=None):
