@@ -404,7 +404,7 @@ class Renderer:
         image_size : (int, int), optional
             ``(width, height)``; default the renderer's size.
         D : array_like, shape (k,), optional
-            OpenCV distortion coefficients, k in 4, 5, 8, 12, 14 (default none).
+            OpenCV distortion coefficients, k in 4, 5, 8, 12, 14 (default, or empty: none).
         style : RenderStyle, optional
         rng : numpy.random.Generator or int, optional
             Source of sensor noise, or its seed (default: seeded from ``style.seed``).

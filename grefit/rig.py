@@ -131,8 +131,13 @@ def check_camera_matrix(K, name):
 
 def distortion_coefficients(d, name):
     """OpenCV distortion coefficients as a flat float array; ``ValueError`` naming ``name`` for a count
-    OpenCV does not take (4, 5, 8, 12, 14) or non-finite entries."""
+    OpenCV does not take (4, 5, 8, 12, 14) or non-finite entries.
+
+    An empty ``d`` is no distortion (five zeros), as OpenCV reads an empty vector.
+    """
     d = float_array(d, name).ravel()
+    if d.size == 0:  # Renderer.render_camera took it as none before its check; so do cv2.projectPoints & co.
+        return np.zeros(5)
     if d.size not in (4, 5, 8, 12, 14):
         raise ValueError(f"{name} must have 4, 5, 8, 12 or 14 coefficients, got {d.size}")
     if not np.all(np.isfinite(d)):
@@ -154,7 +159,7 @@ class StereoRig:
     K1, K2 : array_like, shape (3, 3)
         Camera matrices of the left and right camera, pixels.
     D1, D2 : array_like, shape (k,)
-        OpenCV distortion coefficients (k in 4, 5, 8, 12, 14; zeros: none).
+        OpenCV distortion coefficients (k in 4, 5, 8, 12, 14; zeros or empty: none).
     R : array_like, shape (3, 3)
         Rotation left camera -> right camera.
     T : array_like, shape (3,)

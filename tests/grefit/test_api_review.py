@@ -45,6 +45,17 @@ def renderer():
     return Renderer()
 
 
+def test_an_empty_distortion_vector_is_no_distortion(renderer):
+    # OpenCV reads an empty distCoeffs as zeros, and render_camera did; its new check refused it (0 coefficients)
+    M, rig = default_palm_pose().matrix, default_rig()
+    a = np.zeros(20)
+    np.testing.assert_array_equal(renderer.render_camera(a, rig.K1, M, D=[]).rgb, renderer.render_camera(a, rig.K1, M).rgb)
+    empty = StereoRig(rig.K1, np.zeros(0), rig.K2, [], rig.R, rig.T, rig.image_size)
+    np.testing.assert_array_equal(empty.D1, np.zeros(5))
+    np.testing.assert_array_equal(empty.rectify().P2, StereoRig(rig.K1, np.zeros(5), rig.K2, np.zeros(5), rig.R, rig.T,
+                                                                 rig.image_size).rectify().P2)
+
+
 def test_render_camera_checks_distortion_and_camera_matrix(renderer):
     M = default_palm_pose().matrix
     K = default_rig().K1
