@@ -190,9 +190,10 @@ class TipStereo:
     min_texture : float
         Least weighted grey-level standard deviation of a template; flatter
         templates are not matched.
-    near_margin : float
+    near_margin : float >= 0
         If > 0, of the correlation peaks within this margin of the best one
-        the one of the largest disparity (the nearest surface) is taken.
+        the one of the largest disparity (the nearest surface) is taken; 0
+        (the default) takes the best peak.
     fallback_half : int or None
         Tips whose match fails the checks are tried again with templates of
         this half size (a smaller template straddles fewer occlusion edges).

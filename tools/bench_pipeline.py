@@ -157,6 +157,9 @@ def main(argv=None):
     from tools._figures import require_range
 
     require_range(ap, args, frames=(1, None), batch=(1, None), render_frames=(0, None), refine=(0, None))
+    if args.no_right_check and args.stereo != "template":  # as grefit process: the check is template stereo's
+        ap.error(f"--no-right-check turns off --stereo template's right-view check; it does not apply with "
+                 f"--stereo {args.stereo}")
     cache = ROOT / "out" / "bench_clip"
     clip = Path(args.clip) if args.clip else cache
     folder = make_clip(clip, args.frames, args.seed, args.fresh, own=clip.resolve() == cache.resolve())

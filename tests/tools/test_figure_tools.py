@@ -98,6 +98,14 @@ def test_bench_pipeline_bad_sizes_are_usage_errors(capsys, load_tool, argv):
     assert e.value.code == 2 and "must be at least" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("stereo", ["tips", "fused"])
+def test_bench_pipeline_right_check_option_outside_template_is_refused(capsys, load_tool, stereo):
+    # it was measured as given and the option ignored (the check belongs to template stereo alone)
+    with pytest.raises(SystemExit) as e:
+        load_tool("bench_pipeline").main(["--stereo", stereo, "--no-right-check", "--clip", "/nonexistent/never"])
+    assert e.value.code == 2 and "does not apply" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("tool, argv", [
     ("bench_posture", ["--n", "0"]), ("bench_posture", ["--batch", "0"]), ("bench_render", ["--views", "0"]),
     ("bench_psom", ["--queries", "0"]), ("bench_psom", ["--baseline-queries", "0"]),
