@@ -70,9 +70,10 @@ def whole_number(v, name):
 
 
 def generator(rng):
-    """A numpy Generator, or one seeded by the integer ``rng`` (the same draws for the same seed)."""
+    """A numpy Generator, or one seeded by the whole number ``rng`` >= 0 (the same draws for the same seed;
+    3.0 as 3, as :class:`~grefit.render.RenderStyle` takes its seed)."""
     if isinstance(rng, np.random.Generator):
         return rng
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
+    if is_whole(rng) and rng >= 0:
         return np.random.default_rng(int(rng))
-    raise TypeError(f"rng must be a numpy.random.Generator or a seed (an integer >= 0), got {rng!r}")
+    raise TypeError(f"rng must be a numpy.random.Generator or a seed (a whole number >= 0), got {rng!r}")

@@ -165,3 +165,12 @@ def test_an_integer_seed_is_its_generator():
     assert np.array_equal(random_postures(4, 7), random_postures(4, np.random.default_rng(7)))
     assert np.array_equal(smooth_trajectory(20, 3), smooth_trajectory(20, np.random.default_rng(3)))
     assert random_postures(3.0, 0).shape == (3, 20) and random_postures(0, 0).shape == (0, 20)
+
+
+def test_a_whole_float_seed_is_that_integer_seed():
+    # RenderStyle took seed 3.0 while the other seeded functions refused it; a fraction stays refused
+    assert np.array_equal(random_postures(4, 3.0), random_postures(4, 3))
+    assert np.array_equal(random_postures(4, np.int64(3)), random_postures(4, np.array(3)))
+    for bad in (3.5, -1, True, "3"):
+        with pytest.raises(TypeError, match="rng must be a numpy.random.Generator or a seed"):
+            random_postures(2, bad)
