@@ -144,6 +144,22 @@ def _epoch_order(rng, items):
     return order
 
 
+def _own_torch_rng(fn):
+    """Run ``fn`` on a fork of torch's global RNG: its seeded draws stay the same, the caller's state is kept.
+
+    (``torch.manual_seed`` inside the trainers reset the caller's global torch RNG.)
+    """
+    import functools
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with torch.random.fork_rng(devices=[]):
+            return fn(*args, **kwargs)
+
+    return wrapped
+
+
+@_own_torch_rng
 def train_coarse(ds, train_idx, epochs=10, batch=32, lr=COARSE_LR, seed=0, log=None, max_steps=None, net=None):
     """Train stage 1 on the shrunk images ``train_idx`` (``ds["quarter"]``, or ``ds["small"]`` for a 1/8 net).
 
@@ -241,6 +257,7 @@ def _own_maps(heat, k):
     return heat[torch.arange(len(k)), torch.as_tensor(k)][:, None]
 
 
+@_own_torch_rng
 def train_fine(ds, train_idx, err_pool=None, epochs=6, batch=128, lr=CROP_LR, seed=0, log=None, max_steps=None,
                net=None, level="fine"):
     """Train a crop stage (``level`` "mid" or "fine") on jittered tip crops of the images ``train_idx``.

@@ -101,13 +101,14 @@ class MLPBaseline:
 def _mlp(hidden, seed):
     import torch
 
-    torch.manual_seed(seed)
-    layers, width = [], 3
-    for h in hidden:
-        layers += [torch.nn.Linear(width, h), torch.nn.Tanh()]
-        width = h
-    layers.append(torch.nn.Linear(width, 3))
-    return torch.nn.Sequential(*layers).double()
+    with torch.random.fork_rng(devices=[]):  # seeded initial weights; the caller's global torch RNG kept
+        torch.manual_seed(seed)
+        layers, width = [], 3
+        for h in hidden:
+            layers += [torch.nn.Linear(width, h), torch.nn.Tanh()]
+            width = h
+        layers.append(torch.nn.Linear(width, 3))
+        return torch.nn.Sequential(*layers).double()
 
 
 def fit_mlp(name, r, theta, seeds=(0, 1, 2), max_iter=5000, hidden=None):

@@ -130,3 +130,24 @@ def test_the_samplers_settings_are_part_of_the_render_cache_key(tmp_path):
     assert empty != usual
     assert not np.asarray(load_dataset(empty)["hand"]).any() and np.asarray(load_dataset(usual)["hand"]).all()
     assert render_dataset(2, seed=4, root=str(tmp_path), n_backgrounds=2, sampler=SceneSampler(p_no_hand=0.0)) == usual
+
+
+def test_training_keeps_the_callers_torch_rng_and_its_own_seed(tiny):
+    # torch.manual_seed inside the trainers reset the caller's global torch RNG
+    import torch
+
+    from psom.robots.finger_baselines import _mlp
+
+    idx = np.arange(12)
+    nets = []
+    for outer in (1, 2):  # another global state before: the same seeded network after
+        torch.manual_seed(outer)
+        state = torch.get_rng_state()
+        net, _ = train_coarse(tiny, idx, epochs=1, batch=8, seed=0, max_steps=2)
+        assert torch.equal(torch.get_rng_state(), state)
+        nets.append(net.state_dict())
+    assert all(torch.equal(nets[0][k], nets[1][k]) for k in nets[0])
+    state = torch.get_rng_state()
+    a, b = _mlp((5,), 3), _mlp((5,), 3)
+    assert torch.equal(torch.get_rng_state(), state)
+    assert all(torch.equal(x, y) for x, y in zip(a.parameters(), b.parameters()))
