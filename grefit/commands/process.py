@@ -137,6 +137,9 @@ def prepare(args):
         # said, not silent: the user may have expected the right view to count
         print(f"note: --mono uses the left view alone; {'the right half of ' + args.left if args.side_by_side else args.right}"
               " is not read", file=sys.stderr)
+    if labels is not None and 0 < reader.n_frames < len(labels.xy):  # a trimmed clip, or another clip's labels?
+        print(f"note: {args.labels} holds {len(labels.xy)} frames, the video {reader.n_frames}: its first "
+              f"{reader.n_frames} are used", file=sys.stderr)
     inputs = [args.left] + ([args.right] if args.right else [])
     key = {
         "format": PARTIAL_FORMAT,

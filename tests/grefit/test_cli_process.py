@@ -289,6 +289,12 @@ def test_labels_instead_of_a_detector_and_demo(clip, tmp_path, capsys):
     (tmp_path / "short.json").write_text(json.dumps({"frames": json.loads((clip / "labels.json").read_text())["frames"][:5]}))
     rc, cap = run(process_args(clip, tmp_path / "lab2", "--labels", str(tmp_path / "short.json")), capsys)
     assert rc == 2 and "labels hold 5 frames" in cap.err
+    doc = json.loads((clip / "labels.json").read_text())  # longer than the video: used, and said
+    doc["frames"] = doc["frames"] + doc["frames"][:3]
+    (tmp_path / "long.json").write_text(json.dumps(doc))
+    rc, cap = run(process_args(clip, tmp_path / "lab3", "--labels", str(tmp_path / "long.json")), capsys)
+    assert rc == 0 and "first" in cap.err and "are used" in cap.err, cap.err
+    assert (tmp_path / "lab3" / "angles.csv").read_text() == (out / "angles.csv").read_text()
     rc, cap = run(["demo", "--detector", "oracle", "--out", str(tmp_path / "demo"), "--frames", "10", "--n-eval", "4",
                    "--quiet"], capsys)
     assert rc == 0 and "fingertip error" in cap.out
