@@ -67,6 +67,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .._checks import real_number
 from .._nodes import chebyshev_nodes, equidistant_nodes
 from ._derived import derived_constants
 
@@ -190,10 +191,31 @@ def _links():
     return links
 
 
+def _kappa():
+    """The current :data:`KAPPA`, checked: one finite real number (a NaN gave NaN fingertips without a word)."""
+    k = real_number(KAPPA, "KAPPA")
+    if not np.isfinite(k):
+        raise ValueError(f"KAPPA must be finite (DIP angle / PIP angle), got {k!r}")
+    return k
+
+
+def _geometry():
+    """The current :data:`CYLINDER_GEOMETRY`, (3, 3) float, checked: three ``(a, b, phi0)``, a, b > 0 mm, finite."""
+    g = CYLINDER_GEOMETRY
+    try:
+        arr = np.asarray(g, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"CYLINDER_GEOMETRY must be three (a, b, phi0) triples (mm, mm, deg), got {g!r}") from None
+    if arr.shape != (3, 3) or not np.all(np.isfinite(arr)) or np.any(arr[:, :2] <= 0):
+        raise ValueError(f"CYLINDER_GEOMETRY must be three finite (a, b, phi0) triples (mm, mm, deg) with "
+                         f"a, b > 0, got {np.asarray(g, dtype=object).tolist()}")
+    return arr
+
+
 _DERIVED = {
     "LINKS_MM": lambda: tuple(float(SCALE * HAND_LENGTH_MM * f) for f in INDEX_FRACTIONS),
     "CYLINDERS": lambda: tuple(Cylinder(a=float(a), b=float(b), phi0=float(p), theta_min=float(lo))
-                               for (a, b, p), lo in zip(CYLINDER_GEOMETRY, _ranges()[:, 0])),
+                               for (a, b, p), lo in zip(_geometry(), _ranges()[:, 0])),
 }
 
 
@@ -222,7 +244,11 @@ def _cylinders():
     longest at 180 deg), so two joint angles would share one piston position
     and :func:`joints_from_pistons` would return the wrong one: refused.
     """
-    cyls = _constant("CYLINDERS")
+    cyls = tuple(_constant("CYLINDERS"))
+    # a wrong count gave that many piston columns, a zero arm NaN joints, a negative one a reversed stroke
+    if len(cyls) != 3 or not all(isinstance(c, Cylinder) and np.isfinite([c.a, c.b, c.phi0, c.theta_min]).all()
+                                 and c.a > 0 and c.b > 0 for c in cyls):
+        raise ValueError(f"CYLINDERS must be three Cylinder objects with finite a, b > 0 mm, got {cyls!r}")
     for name, cyl, (lo, hi) in zip(JOINT_NAMES, cyls, _ranges()):
         if not (0.0 < cyl.phi0 + lo and cyl.phi0 + hi < 180.0):
             raise ValueError(f"the {name} cylinder's arm angle phi0 + theta runs through {cyl.phi0 + lo:g}..{cyl.phi0 + hi:g} "
@@ -249,7 +275,7 @@ def tip(theta_deg):
     g, f, d = t[..., 0], t[..., 1], t[..., 2]
     l1, l2, l3 = _links()
     a2 = f + d
-    a3 = f + (1.0 + KAPPA) * d
+    a3 = f + (1.0 + _kappa()) * d
     u = l1 * np.cos(f) + l2 * np.cos(a2) + l3 * np.cos(a3)   # along the finger's plane
     w = l1 * np.sin(f) + l2 * np.sin(a2) + l3 * np.sin(a3)   # towards the palm
     return np.stack([u * np.cos(g), u * np.sin(g), -w], axis=-1)
@@ -280,7 +306,7 @@ def _workspace_length(key):
 
 def _workspace_key():
     """Everything :func:`tip` and the ranges depend on: the cache key of :func:`workspace_length`."""
-    return (tuple(_links().tolist()), float(KAPPA), tuple(_ranges().ravel().tolist()))
+    return (tuple(_links().tolist()), _kappa(), tuple(_ranges().ravel().tolist()))
 
 
 def workspace_length():

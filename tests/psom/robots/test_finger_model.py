@@ -246,3 +246,56 @@ def test_bad_link_lengths_are_named(monkeypatch, links):
     for call in (lambda: F.tip(np.zeros(3)), F.workspace_length, lambda: F.training_set(3)):
         with pytest.raises(ValueError, match="LINKS_MM must be three"):
             call()
+
+
+@pytest.mark.parametrize("kappa, error", [(np.nan, ValueError), ("2/3", TypeError), (None, TypeError)])
+def test_bad_kappa_is_named(monkeypatch, kappa, error):
+    # a NaN coupling gave NaN fingertips (and a NaN training set) without a word
+    monkeypatch.setattr(F, "KAPPA", kappa)
+    for call in (lambda: F.tip(np.zeros(3)), F.workspace_length, lambda: F.training_set(3)):
+        with pytest.raises(error, match="KAPPA"):
+            call()
+
+
+def test_other_kappa_is_followed(monkeypatch):
+    monkeypatch.setattr(F, "KAPPA", 0.5)
+    l1, l2, l3 = F.LINKS_MM
+    # PIP 60 deg, DIP 30 deg, flexion 0: the tip by hand
+    u = l1 + l2 * np.cos(np.radians(60)) + l3 * np.cos(np.radians(90))
+    w = l2 * np.sin(np.radians(60)) + l3 * np.sin(np.radians(90))
+    np.testing.assert_allclose(F.tip([0.0, 0.0, 60.0]), [u, 0.0, -w], atol=1e-9)
+
+
+@pytest.mark.parametrize("geometry", [
+    ((0.0, 36.0, 90.0), (10.0, 40.0, 40.0), (7.0, 30.0, 50.0)),     # zero arm: every stroke 0, NaN joints back
+    ((-8.0, 36.0, 90.0), (10.0, 40.0, 40.0), (7.0, 30.0, 50.0)),    # negative arm: a reversed stroke
+    ((8.0, 36.0, 90.0), (10.0, 40.0, 40.0)),                        # two cylinders: two piston columns
+    ((8.0, 36.0, np.nan), (10.0, 40.0, 40.0), (7.0, 30.0, 50.0)),
+    "abc",
+])
+def test_bad_cylinder_geometry_is_named(monkeypatch, geometry):
+    monkeypatch.setattr(F, "CYLINDER_GEOMETRY", geometry)
+    for call in (lambda: F.pistons(np.zeros(3)), lambda: F.joints_from_pistons(np.zeros(3)),
+                 lambda: F.training_set(3)):
+        with pytest.raises(ValueError, match="CYLINDER_GEOMETRY must be three"):
+            call()
+
+
+def test_assigned_cylinders_are_checked(monkeypatch):
+    good = F.CYLINDERS
+    monkeypatch.setattr(F, "CYLINDERS", good[:2], raising=False)
+    with pytest.raises(ValueError, match="CYLINDERS must be three"):
+        F.pistons(np.zeros(3))
+    monkeypatch.setattr(F, "CYLINDERS", (F.Cylinder(0.0, 36.0, 90.0, -15.0),) + good[1:], raising=False)
+    with pytest.raises(ValueError, match="CYLINDERS must be three"):
+        F.joints_from_pistons(np.zeros(3))
+
+
+def test_other_cylinder_geometry_round_trips(monkeypatch):
+    monkeypatch.setattr(F, "CYLINDER_GEOMETRY", ((12.0, 30.0, 80.0), (9.0, 45.0, 45.0), (6.0, 25.0, 60.0)))
+    theta = np.array([[-10.0, 20.0, 70.0], [5.0, 80.0, 10.0]])
+    c = F.pistons(theta)
+    # law of cosines by hand for the flexion cylinder, zero at the lower limit 0 deg
+    ell = lambda t: np.sqrt(9.0 ** 2 + 45.0 ** 2 - 2 * 9.0 * 45.0 * np.cos(np.radians(45.0 + t)))
+    np.testing.assert_allclose(c[:, 1], ell(theta[:, 1]) - ell(0.0))
+    np.testing.assert_allclose(F.joints_from_pistons(c), theta, atol=1e-9)
