@@ -70,7 +70,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._nodes import chebyshev_nodes, equidistant_nodes
+from .._checks import real_number
+from .._nodes import _check_count, chebyshev_nodes, equidistant_nodes
 from .._psom import PSOM
 from .._search import Schedule
 from ._derived import derived_constants
@@ -111,7 +112,7 @@ JOINT_RANGES_DEG = np.array([[-50.0, 50.0], [0.0, 100.0], [0.0, 100.0], [0.0, 10
 
 _DERIVED = {
     "REACH_M": lambda: float(_links()[1:].sum()),
-    "LIMITS": lambda: np.radians(np.asarray(JOINT_RANGES_DEG, dtype=float).reshape(4, 2)),
+    "LIMITS": lambda: np.radians(np.asarray(JOINT_RANGES_DEG, dtype=float)),
     "HOME": lambda: _limits().mean(axis=1),
 }
 
@@ -124,7 +125,7 @@ def _limits():
     """The current joint ranges in radians, (4, 2), checked: finite, lower < upper."""
     name = "LIMITS" if "LIMITS" in globals() else "JOINT_RANGES_DEG"
     lim = np.asarray(_constant("LIMITS"), dtype=float)
-    if lim.size != 8:
+    if lim.size != 8:  # checked before the reshape: a (3, 2) range was numpy's "cannot reshape" naming neither
         raise ValueError(f"{name} must hold four (lower, upper) pairs, got shape {lim.shape}")
     lim = lim.reshape(4, 2)
     if not (np.all(np.isfinite(lim)) and np.all(lim[:, 0] < lim[:, 1])):
@@ -152,7 +153,11 @@ def _ranges_deg():
 
 
 def _home(home):
-    return np.asarray(_constant("HOME") if home is None else home, dtype=float)
+    """The start posture (rad), (4,), checked: a wrong shape was a numpy broadcast error in the DLS baseline."""
+    h = np.asarray(_constant("HOME") if home is None else home, dtype=float)
+    if h.shape != (4,) or not np.all(np.isfinite(h)):
+        raise ValueError(f"home must be four finite joint angles in rad, got {np.asarray(h).tolist()}")
+    return h
 
 #: Names of the embedding's 10 components and their indices.
 COMPONENTS = ("theta1", "theta2", "theta3", "theta4", "rx", "ry", "rz", "c8", "c9", "c10")
@@ -314,6 +319,7 @@ def search_margin(n=5, kind="chebyshev"):
     """
     if kind not in NODE_KINDS:
         raise ValueError(f"kind must be one of {NODE_KINDS}, got {kind!r}")
+    _check_count(n)   # n = 0 was a ZeroDivisionError, n = 1 a margin of 10^15
     return (1.0 / np.cos(np.pi / (2 * n)) - 1.0) / 2.0 if kind == "chebyshev" else 0.0
 
 
@@ -355,10 +361,16 @@ def elliptical_path(n=120, center=None, semi_axes=None, tilt_deg=None):
     Defaults: the current :data:`PATH_CENTER`, :data:`PATH_SEMI_AXES` and
     :data:`PATH_TILT_DEG`.
     """
-    center = PATH_CENTER if center is None else center
-    semi_axes = PATH_SEMI_AXES if semi_axes is None else semi_axes
-    tilt_deg = PATH_TILT_DEG if tilt_deg is None else tilt_deg
-    n = int(n)
+    # checked: a NaN gave a NaN path, a wrong count a numpy broadcast or index error, 2.5 points 2
+    center = _path_vector(PATH_CENTER if center is None else center, 3, "center (PATH_CENTER)")
+    semi_axes = _path_vector(PATH_SEMI_AXES if semi_axes is None else semi_axes, 2, "semi_axes (PATH_SEMI_AXES)")
+    if np.any(semi_axes < 0):
+        raise ValueError(f"semi_axes (PATH_SEMI_AXES) must be lengths >= 0 in m, got {semi_axes.tolist()}")
+    tilt_deg = real_number(PATH_TILT_DEG if tilt_deg is None else tilt_deg, "tilt_deg (PATH_TILT_DEG)")
+    if not np.isfinite(tilt_deg):
+        raise ValueError(f"tilt_deg (PATH_TILT_DEG) must be finite, got {tilt_deg}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+        raise TypeError(f"n must be an integer (path points), got {type(n).__name__}")
     if n < 2:
         raise ValueError(f"the path needs at least 2 points, got {n}")
     u = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
@@ -366,6 +378,17 @@ def elliptical_path(n=120, center=None, semi_axes=None, tilt_deg=None):
     e1 = np.array([0.0, 1.0, 0.0])
     e2 = np.array([np.cos(tilt), 0.0, np.sin(tilt)])
     return np.asarray(center, float) + semi_axes[0] * np.cos(u)[:, None] * e1 + semi_axes[1] * np.sin(u)[:, None] * e2
+
+
+def _path_vector(v, k, name):
+    """``v`` as a (k,) float array of finite values, or a ValueError naming ``name``."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {k} numbers in m, got {v!r}") from None
+    if a.shape != (k,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be {k} finite numbers in m, got {np.asarray(v, dtype=object).tolist()}")
+    return a
 
 
 MODES = ("lazy", "angle", "coupled", "flat", "top")
@@ -416,6 +439,7 @@ def mode_goal(mode, joint=4, angle_deg=75.0):
         if joint not in (2, 3, 4):
             raise ValueError(f"the given joint must be 2, 3 or 4, got {joint!r}")
         lo, hi = _ranges_deg()[joint - 1]
+        angle_deg = real_number(angle_deg, "angle_deg")
         if not lo <= angle_deg <= hi:
             raise ValueError(f"theta{joint} = {angle_deg} deg lies outside its range [{lo:g}, {hi:g}] deg")
         return Goal("angle", joint - 1, float(np.radians(angle_deg)), 1.0, "deg", deg)
@@ -548,6 +572,11 @@ def track_dls(path, goal=None, home=None, damping=0.01, gain=0.3, max_iter=100, 
     (rad) defaults to the current :data:`HOME`.
     """
     path = _path(path)
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")  # 0 was an UnboundLocalError
+    for name, v in (("damping", damping), ("gain", gain), ("tol", tol)):
+        if not (np.isfinite(real_number(v, name)) and v >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
     lo, hi = _limits().T
     th = np.clip(_home(home), lo, hi)
     links = _links()
@@ -628,7 +657,9 @@ def evaluate(path, track, goal, optimum=None):
     posture is not counted).
     """
     path = _path(path)
-    th = track.theta
+    th = np.asarray(track.theta, dtype=float)
+    if th.shape != (len(path), 4):
+        raise ValueError(f"track.theta must have shape ({len(path)}, 4), one joint vector per path point, got {th.shape}")
     err = np.linalg.norm(forward(th) - path, axis=1)
     reach = float(_constant("REACH_M"))
     deg = 180.0 / np.pi
@@ -720,6 +751,12 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
     track_psom(net, path[:1])
     goals = {m: mode_goal(m, joint, angle_deg) for m in MODES}
     solutions = self_motion(path)
+    # every mode would report metres of error on a path the arm cannot reach, and a NaN optimum
+    out = np.flatnonzero(np.all(np.isnan(solutions[..., 0]), axis=1))
+    if len(out):
+        raise ValueError(f"the path (PATH_CENTER {list(PATH_CENTER)}, PATH_SEMI_AXES {list(PATH_SEMI_AXES)}, PATH_TILT_DEG "
+                         f"{PATH_TILT_DEG}) leaves the arm's workspace within its joint ranges: {len(out)} of "
+                         f"{len(path)} points unreachable, the first at {np.round(path[out[0]], 4).tolist()} m")
     optima = {m: goal_optimum(path, g, solutions=solutions) for m, g in goals.items() if g is not None}
     rows, base_rows, tracks = [], [], {}
     for m in modes:

@@ -280,3 +280,59 @@ def test_bad_link_lengths_are_named(monkeypatch, links):
                  lambda: arm.REACH_M):
         with pytest.raises(ValueError, match="LINKS_M must be four"):
             call()
+
+
+@pytest.mark.parametrize("name, value, error, match", [
+    ("PATH_CENTER", (0.5, 0.0), ValueError, "PATH_CENTER"),            # a numpy broadcast error
+    ("PATH_CENTER", (np.nan, 0.0, 0.35), ValueError, "PATH_CENTER"),   # a NaN path without a word
+    ("PATH_SEMI_AXES", (0.2,), ValueError, "PATH_SEMI_AXES"),          # an IndexError
+    ("PATH_SEMI_AXES", (-0.2, 0.12), ValueError, "PATH_SEMI_AXES"),
+    ("PATH_TILT_DEG", np.nan, ValueError, "PATH_TILT_DEG"),            # a NaN path without a word
+    ("PATH_TILT_DEG", "35", TypeError, "PATH_TILT_DEG"),
+])
+def test_bad_path_parameters_are_named(monkeypatch, name, value, error, match):
+    monkeypatch.setattr(arm, name, value)
+    with pytest.raises(error, match=match):
+        arm.elliptical_path(8)
+
+
+def test_path_point_count_must_be_an_integer():
+    with pytest.raises(TypeError, match="n must be an integer"):
+        arm.elliptical_path(2.5)   # was 2 points without a word
+
+
+def test_other_path_parameters_are_followed(monkeypatch):
+    monkeypatch.setattr(arm, "PATH_CENTER", (0.4, 0.1, 0.5))
+    monkeypatch.setattr(arm, "PATH_SEMI_AXES", (0.1, 0.05))
+    monkeypatch.setattr(arm, "PATH_TILT_DEG", 0.0)
+    p = arm.elliptical_path(4)
+    np.testing.assert_allclose(p, [[0.4, 0.2, 0.5], [0.45, 0.1, 0.5], [0.4, 0.0, 0.5], [0.35, 0.1, 0.5]], atol=1e-12)
+
+
+def test_experiment_refuses_an_unreachable_path(monkeypatch):
+    # the arm reaches at most 0.85 m from the shoulder: every mode reported metres of error and a NaN optimum
+    monkeypatch.setattr(arm, "PATH_CENTER", (2.0, 0.0, 0.35))
+    with pytest.raises(ValueError, match="PATH_CENTER.*unreachable"):
+        arm.experiment(modes="lazy", schedules="fixed", n_points=8, baseline=False)
+
+
+def test_three_joint_ranges_are_named(monkeypatch):
+    monkeypatch.setattr(arm, "JOINT_RANGES_DEG", np.array([[-50.0, 50.0], [0.0, 100.0], [0.0, 100.0]]))
+    with pytest.raises(ValueError, match="JOINT_RANGES_DEG must hold four"):   # was numpy's "cannot reshape"
+        arm.node_axes()
+
+
+def test_baseline_and_report_arguments_are_checked():
+    path = arm.elliptical_path(3)
+    with pytest.raises(ValueError, match="max_iter"):     # an UnboundLocalError
+        arm.track_dls(path, max_iter=0)
+    with pytest.raises(ValueError, match="damping"):
+        arm.track_dls(path, damping=np.nan)
+    with pytest.raises(ValueError, match="home"):         # a numpy broadcast error
+        arm.track_dls(path, home=[0.0, 0.0])
+    with pytest.raises(ValueError, match="track.theta"):  # a numpy broadcast error
+        arm.evaluate(path, arm.track_dls(arm.elliptical_path(4)), None)
+    with pytest.raises(ValueError, match="n must be >= 2"):   # a ZeroDivisionError
+        arm.search_margin(0)
+    with pytest.raises(TypeError, match="angle_deg"):
+        arm.mode_goal("angle", 4, "75")
