@@ -270,6 +270,7 @@ def self_motion(r, n=3601):
     theta : (N, 2 n, 4) float (or (2 n, 4) for one point)
         Candidate solutions; NaN rows are no solution.
     """
+    _check_count(n)   # n = 1 sampled one end of the phi4 range only, n = 0 nothing, without a word
     r = np.asarray(r, dtype=float)
     single = r.ndim == 1
     r = np.atleast_2d(r)

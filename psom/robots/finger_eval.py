@@ -77,7 +77,7 @@ def test_joints(test="grid", points=500, seed=0):
     if test == "grid":
         return F.grid_test_set(10)
     if test == "random":
-        return F.random_test_set(points, seed)
+        return F.random_test_set(F._count(points, "points", 1), seed)   # named as this function's argument
     raise ValueError(f"test must be one of {TESTS}, got {test!r}")
 
 
@@ -85,6 +85,9 @@ def metrics(theta_pred, theta_true, seconds=None):
     """The paper's metrics of predicted joint angles against the true ones (see the module doc)."""
     theta_pred = np.asarray(theta_pred, dtype=float)
     theta_true = np.asarray(theta_true, dtype=float)
+    if theta_pred.shape != theta_true.shape or theta_true.ndim != 2 or len(theta_true) == 0:
+        raise ValueError(f"theta_pred and theta_true must both have shape (N, 3), N >= 1, "
+                         f"got {theta_pred.shape} and {theta_true.shape}")
     r_true = F.tip(theta_true)
     err = np.linalg.norm(F.tip(theta_pred) - r_true, axis=1)
     ok = F.lever_arm(r_true) >= SINGULAR_LEVER_MM

@@ -336,3 +336,8 @@ def test_baseline_and_report_arguments_are_checked():
         arm.search_margin(0)
     with pytest.raises(TypeError, match="angle_deg"):
         arm.mode_goal("angle", 4, "75")
+
+
+def test_self_motion_needs_two_samples():
+    with pytest.raises(ValueError, match="n must be >= 2"):   # n = 1 sampled one end of the phi4 range only
+        arm.self_motion(arm.elliptical_path(3), n=1)

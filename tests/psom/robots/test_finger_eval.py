@@ -132,3 +132,12 @@ def test_one_target_gives_one_inverse():
         E.psom_inverse(net, np.zeros((2, 4)))
     mw = E.multiway(net, theta)
     assert mw["inverse_r_to_theta"]["mean_error_mm"] == pytest.approx(mw["inverse_r_to_theta"]["max_error_mm"])
+
+
+def test_test_set_and_metric_arguments_are_named():
+    with pytest.raises(TypeError, match="points must be an integer"):
+        E.test_joints("random", points=2.5)        # was 2 points without a word
+    with pytest.raises(ValueError, match="points must be >= 1"):
+        E.test_joints("random", points=0)          # the core's "x is an empty batch"
+    with pytest.raises(ValueError, match="theta_pred and theta_true"):
+        E.metrics(np.zeros((3, 3)), np.zeros((4, 3)))   # a numpy broadcast error

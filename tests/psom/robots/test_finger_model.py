@@ -299,3 +299,17 @@ def test_other_cylinder_geometry_round_trips(monkeypatch):
     ell = lambda t: np.sqrt(9.0 ** 2 + 45.0 ** 2 - 2 * 9.0 * 45.0 * np.cos(np.radians(45.0 + t)))
     np.testing.assert_allclose(c[:, 1], ell(theta[:, 1]) - ell(0.0))
     np.testing.assert_allclose(F.joints_from_pistons(c), theta, atol=1e-9)
+
+
+def test_test_set_sizes_are_checked():
+    rng = np.random.default_rng(0)
+    with pytest.raises(TypeError, match="n must be an integer"):
+        F.ik_queries(2.5, rng)                     # was 2 queries without a word
+    with pytest.raises(ValueError, match="n must be >= 1"):
+        F.random_test_set(-1)                      # numpy's "negative dimensions"
+    with pytest.raises(ValueError, match="seed must be >= 0"):
+        F.random_test_set(5, seed=-1)              # numpy's "expected non-negative integer"
+    with pytest.raises(ValueError, match="k must be >= 2"):
+        F.grid_test_set(1)                         # one point at the lower limits
+    assert F.random_joints(0, rng).shape == (0, 3)
+    assert F.grid_test_set(2).shape == (8, 3)
