@@ -6,7 +6,7 @@ import numbers
 
 import numpy as np
 
-__all__ = ["float_array", "flag_array", "is_real", "is_whole", "whole_number", "generator"]
+__all__ = ["float_array", "flag_array", "instance_of", "is_real", "is_whole", "whole_number", "generator"]
 
 
 def float_array(a, name, unit=None, kinds="iuf"):
@@ -38,6 +38,17 @@ def flag_array(a, name):
                          + ("" if raw.dtype.kind not in "iuf" else " with other values (confidences? compare them "
                             "with a threshold)"))
     return raw.astype(bool)
+
+
+def instance_of(v, cls, name, optional=False):
+    """``v`` unchanged; ``TypeError`` naming ``name`` and ``cls`` unless it is a ``cls`` (or, ``optional``, None).
+
+    (A wrong part -- a hand length for a hand, None for a rig -- failed as an AttributeError deep inside.)
+    """
+    if isinstance(v, cls) or (optional and v is None):
+        return v
+    raise TypeError(f"{name} must be a {cls.__module__}.{cls.__qualname__}{' or None' if optional else ''}, "
+                    f"got {type(v).__name__}")
 
 
 def is_real(v):

@@ -42,7 +42,7 @@ import numpy as np
 
 from psom._threads import single_threaded
 
-from ._arrays import whole_number
+from ._arrays import instance_of, whole_number
 from .posture import HandPosture, PostureTracker
 from .stereo import DEFAULT_STEREO_MODE, STEREO_MODES, TipStereo, depth_range_for, to_camera, to_hand
 
@@ -310,14 +310,10 @@ class Pipeline:
         from .rig import PalmPose, StereoRig
 
         # each was an AttributeError from deep inside (HandPosture, depth_range_for, the first process call)
-        if not isinstance(rig, StereoRig):
-            raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
-        if not isinstance(palm_pose, PalmPose):
-            raise TypeError(f"palm_pose must be a grefit.rig.PalmPose, got {type(palm_pose).__name__}")
-        if posture is not None and not isinstance(posture, HandPosture):
-            raise TypeError(f"posture must be a grefit.posture.HandPosture or None, got {type(posture).__name__}")
-        if hand is not None and not isinstance(hand, HandModel):
-            raise TypeError(f"hand must be a grefit.hand.HandModel or None, got {type(hand).__name__}")
+        instance_of(rig, StereoRig, "rig")
+        instance_of(palm_pose, PalmPose, "palm_pose")
+        instance_of(posture, HandPosture, "posture", optional=True)
+        instance_of(hand, HandModel, "hand", optional=True)
         if detector is not None and not callable(getattr(detector, "detect", None)):
             raise TypeError(f"detector must have a detect(images) method, got {type(detector).__name__}")
         self.rig = rig

@@ -49,7 +49,7 @@ import numpy as np
 
 import psom
 
-from ._arrays import flag_array, is_real, is_whole
+from ._arrays import flag_array, instance_of, is_real, is_whole
 from .hand import JOINT_NAMES
 
 __all__ = ["HandPosture", "PostureResult", "PostureTracker", "mono_couple", "finger_joint_index",
@@ -257,10 +257,8 @@ class HandPosture:
         if missing:
             raise TypeError(f"hand_model must be a grefit.hand.HandModel, got {type(hand_model).__name__} "
                             f"(no {', '.join(missing)})")
-        if rig is not None and not isinstance(rig, StereoRig):
-            raise TypeError(f"rig must be a grefit.rig.StereoRig or None, got {type(rig).__name__}")
-        if palm_pose is not None and not isinstance(palm_pose, PalmPose):
-            raise TypeError(f"palm_pose must be a grefit.rig.PalmPose or None, got {type(palm_pose).__name__}")
+        instance_of(rig, StereoRig, "rig", optional=True)
+        instance_of(palm_pose, PalmPose, "palm_pose", optional=True)
         if (rig is None) != (palm_pose is None):  # one of the two built an unplaced posture without a word
             raise ValueError("rig and palm_pose go together: give both (for solve_observed, solve_mono and "
                              "solve_fused) or neither")

@@ -302,9 +302,9 @@ class Renderer:
         from .rig import _image_size
 
         self.size = _image_size((width, height), "width, height")
-        if hand is not None and not isinstance(hand, HandModel):  # 185 failed deep in grefit.mesh
-            raise TypeError(f"hand must be a grefit.hand.HandModel or None, got {type(hand).__name__}")
-        self.hand = hand or HandModel()
+        from ._arrays import instance_of
+
+        self.hand = instance_of(hand, HandModel, "hand", optional=True) or HandModel()  # 185 failed in grefit.mesh
         self.ctx = gl_context()
         # the largest framebuffer the GL offers (Mesa's llvmpipe: 16384)
         info = self.ctx.info
@@ -490,14 +490,11 @@ class Renderer:
         RenderOutput
             Images of size ``rig.image_size`` (or of the window).
         """
+        from ._arrays import instance_of
         from .rig import PalmPose, StereoRig, default_palm_pose
 
-        if not isinstance(rig, StereoRig):
-            raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
-        if palm_pose is None:
-            palm_pose = default_palm_pose()
-        elif not isinstance(palm_pose, PalmPose):
-            raise TypeError(f"palm_pose must be a grefit.rig.PalmPose or None, got {type(palm_pose).__name__}")
+        instance_of(rig, StereoRig, "rig")
+        palm_pose = instance_of(palm_pose, PalmPose, "palm_pose", optional=True) or default_palm_pose()
         R, t = rig.extrinsics(view)
         view_from_left = np.eye(4)
         view_from_left[:3, :3], view_from_left[:3, 3] = R, t

@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 import scipy.fft as sfft
 
-from ._arrays import flag_array, float_array, is_real, whole_number
+from ._arrays import flag_array, float_array, instance_of, is_real, whole_number
 
 __all__ = ["TipStereo", "StereoMeasurement", "to_hand", "to_camera", "depth_range_for", "EPIPOLAR_PX", "STEREO_MODES",
            "DEFAULT_STEREO_MODE"]
@@ -105,15 +105,19 @@ class StereoMeasurement:
     rectified_px: np.ndarray
 
 
+def _palm_pose(palm_pose):
+    """``palm_pose`` checked: None was "'NoneType' object has no attribute 't'"."""
+    from .rig import PalmPose
+
+    return instance_of(palm_pose, PalmPose, "palm_pose")
+
+
 def _pose_and_points(points, palm_pose, name):
     """``palm_pose`` checked and ``points`` as a float (..., 3) array; TypeError / ValueError naming them.
 
-    (None was "'NoneType' object has no attribute 't'", (5, 2) points numpy's broadcast error.)
+    ((5, 2) points were numpy's broadcast error.)
     """
-    from .rig import PalmPose
-
-    if not isinstance(palm_pose, PalmPose):
-        raise TypeError(f"palm_pose must be a grefit.rig.PalmPose, got {type(palm_pose).__name__}")
+    _palm_pose(palm_pose)
     P = float_array(points, name, kinds="biuf")
     if P.ndim == 0 or P.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got {P.shape}")
@@ -139,8 +143,7 @@ def depth_range_for(palm_pose, reach=0.22, near=0.08):
     reaches about 0.19 m), so the hand lies within that distance of the palm
     placement's depth; never nearer than ``near``.
     """
-    _pose_and_points(np.zeros(3), palm_pose, "points")
-    z = float(palm_pose.t[2])
+    z = float(_palm_pose(palm_pose).t[2])
     if not z + reach > near:
         raise ValueError(f"palm_pose puts the hand behind the left camera (palm depth t z = {z:g} m): no depth to search")
     return max(near, z - reach), z + reach
@@ -207,9 +210,7 @@ class TipStereo:
                  min_uniqueness=0.05):
         from .rig import StereoRig
 
-        if not isinstance(rig, StereoRig):
-            raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
-        self.rig = rig
+        self.rig = instance_of(rig, StereoRig, "rig")
         self.rect = rig.rectify()
         P1, P2 = self.rect.P1, self.rect.P2
         self.fB = float(-P2[0, 3])  # f * baseline

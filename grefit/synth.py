@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from ._arrays import generator, whole_number
+from ._arrays import generator, instance_of, whole_number
 from .hand import FINGERS, JOINT_NAMES, N_JOINTS, HandModel, segment_index
 
 __all__ = [
@@ -214,14 +214,11 @@ def _renderer_for(rig, renderer, hand):
     from .render import Renderer
     from .rig import StereoRig
 
-    if not isinstance(rig, StereoRig):
-        raise TypeError(f"rig must be a grefit.rig.StereoRig, got {type(rig).__name__}")
-    if hand is not None and not isinstance(hand, HandModel):  # 150 failed deep in grefit.mesh
-        raise TypeError(f"hand must be a grefit.hand.HandModel or None, got {type(hand).__name__}")
+    instance_of(rig, StereoRig, "rig")
+    instance_of(hand, HandModel, "hand", optional=True)  # 150 failed deep in grefit.mesh
     if renderer is None:
         return Renderer(*rig.image_size, hand=hand)
-    if not isinstance(renderer, Renderer):
-        raise TypeError(f"renderer must be a grefit.render.Renderer or None, got {type(renderer).__name__}")
+    instance_of(renderer, Renderer, "renderer", optional=True)
     if hand is not None and hand is not renderer.hand and \
             not np.isclose(float(hand.hand_length_mm), float(renderer.hand.hand_length_mm)):
         raise ValueError(f"the renderer draws a {renderer.hand.hand_length_mm:g} mm hand, "
@@ -263,10 +260,8 @@ def render_stereo_views(angles_deg, rig, palm_pose, style=None, renderer=None, r
     if a.shape[0] != 1:
         raise ValueError(f"angles_deg must have shape (20,): one posture per stereo pair, got {np.shape(angles_deg)}")
     angles = a[0]
-    if palm_pose is None:  # as Renderer.render; it was an AttributeError after both views were rendered
-        palm_pose = default_palm_pose()
-    elif not isinstance(palm_pose, PalmPose):
-        raise TypeError(f"palm_pose must be a grefit.rig.PalmPose or None, got {type(palm_pose).__name__}")
+    # None as Renderer.render; it was an AttributeError after both views were rendered
+    palm_pose = instance_of(palm_pose, PalmPose, "palm_pose", optional=True) or default_palm_pose()
     if rng is not None:  # one generator for both views: a seed passed on would give them the same noise
         rng = generator(rng)
     left = renderer.render(angles, rig, "left", palm_pose, style, rng=rng)
