@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 
 from psom._cli import UsageError
 
@@ -28,15 +27,8 @@ def _load(cls, path, what):
         return cls.load(path)
     except FileNotFoundError as e:
         raise UsageError(str(e)) from None
-    except ValueError as e:  # the loaders' own message names the file and what it is not
+    except ValueError as e:  # the loaders turn any unreadable file into one naming it and what it is not
         raise UsageError(f"--{what}: cannot read {what.upper()} weights: {e}") from None
-    except (OSError, ValueError, KeyError, RuntimeError, EOFError, pickle.UnpicklingError) as e:
-        # torch.load says little about a file that is not its own ("KeyError: 174812789"): name the kind too
-        detail = str(e).strip().splitlines()[-1] if str(e).strip() else "empty or cut short"
-        if isinstance(e, pickle.UnpicklingError):  # its last line only points at torch.load's documentation
-            detail = "not a PyTorch weights file"
-        raise UsageError(f"--{what}: cannot read {what.upper()} weights from {path} "
-                         f"({type(e).__name__}: {detail})") from None
 
 
 def run(args):
