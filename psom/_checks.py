@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
-__all__ = ["real_array", "real_number"]
+__all__ = ["integer", "real_array", "real_number"]
 
 
 def real_array(v, name):
@@ -17,6 +19,16 @@ def real_array(v, name):
     if a is None:
         raise TypeError(f"{name} must be real numbers, got complex values")
     return a
+
+
+def integer(v, name, least):
+    """``v`` as an int >= ``least``; TypeError naming ``name`` for a non-integer (2.5 was cut to 2 without a
+    word), ValueError below ``least`` (-1 was a numpy error naming nothing)."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {v!r}")
+    if v < least:
+        raise ValueError(f"{name} must be >= {least}, got {v}")
+    return int(v)
 
 
 def real_number(v, name):

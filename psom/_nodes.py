@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._checks import real_array, real_number
+from ._checks import integer, real_array, real_number
 
 __all__ = ["chebyshev_nodes", "equidistant_nodes", "grid_points", "validate_axes"]
 
@@ -94,11 +94,7 @@ def validate_axes(axes, name="axes"):
 
 
 def _check_count(n):
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
-        raise TypeError(f"n must be an integer, got {type(n).__name__}")
-    if n < 2:
-        raise ValueError(f"n must be >= 2, got {n}")
-    return int(n)
+    return integer(n, "n", 2)
 
 
 def _check_interval(lo, hi):

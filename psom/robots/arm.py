@@ -70,7 +70,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import real_number
+from .._checks import integer, real_number
 from .._nodes import _check_count, chebyshev_nodes, equidistant_nodes
 from .._psom import PSOM
 from .._search import Schedule
@@ -370,10 +370,7 @@ def elliptical_path(n=120, center=None, semi_axes=None, tilt_deg=None):
     tilt_deg = real_number(PATH_TILT_DEG if tilt_deg is None else tilt_deg, "tilt_deg (PATH_TILT_DEG)")
     if not np.isfinite(tilt_deg):
         raise ValueError(f"tilt_deg (PATH_TILT_DEG) must be finite, got {tilt_deg}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
-        raise TypeError(f"n must be an integer (path points), got {type(n).__name__}")
-    if n < 2:
-        raise ValueError(f"the path needs at least 2 points, got {n}")
+    n = integer(n, "n", 2)  # path points
     u = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     tilt = np.radians(tilt_deg)
     e1 = np.array([0.0, 1.0, 0.0])

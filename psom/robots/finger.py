@@ -67,7 +67,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .._checks import real_number
+from .._checks import integer, real_number
 from .._nodes import chebyshev_nodes, equidistant_nodes
 from ._derived import derived_constants
 
@@ -391,18 +391,9 @@ def build_psom(n, nodes="equidistant", local=None):
     return LocalPSOM(axes, W, window=int(local), margin=margin)
 
 
-def _count(v, name, least):
-    """``v`` as an int >= ``least``: 2.5 points used to become 2 without a word, -1 a numpy error naming nothing."""
-    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, got {v!r}")
-    if v < least:
-        raise ValueError(f"{name} must be >= {least}, got {v}")
-    return int(v)
-
-
 def grid_test_set(k=10):
     """The "banana" set: a k x k x k joint grid through the full ranges, (k^3, 3) deg; ``k >= 2``."""
-    k = _count(k, "k", 2)   # k = 1 was one point at the lower limits
+    k = integer(k, "k", 2)   # k = 1 was one point at the lower limits
     axes = [np.linspace(lo, hi, k) for lo, hi in _ranges()]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
@@ -410,12 +401,12 @@ def grid_test_set(k=10):
 def random_joints(n, rng):
     """``n`` joint configurations uniform in the joint ranges, (n, 3) deg."""
     lo, hi = _ranges().T
-    return rng.uniform(lo, hi, (_count(n, "n", 0), 3))
+    return rng.uniform(lo, hi, (integer(n, "n", 0), 3))
 
 
 def random_test_set(n=500, seed=0):
     """``n`` random reachable positions: joints uniform in their ranges (seeded), (n, 3) deg."""
-    n, seed = _count(n, "n", 1), _count(seed, "seed", 0)
+    n, seed = integer(n, "n", 1), integer(seed, "seed", 0)
     return random_joints(n, np.random.default_rng(seed))
 
 
@@ -452,7 +443,7 @@ def ik_queries(n, rng, with_kind=False):
     theta : (n, 3) float, joint angles in deg that reach them
     kind : (n,) int, only with ``with_kind``
     """
-    n = _count(n, "n", 1)
+    n = integer(n, "n", 1)
     lo, hi = _ranges().T
     span = hi - lo
     n_border = n_sing = n // 3

@@ -39,6 +39,7 @@ import time
 
 import numpy as np
 
+from .._checks import integer
 from . import finger as F
 
 __all__ = [
@@ -77,7 +78,7 @@ def test_joints(test="grid", points=500, seed=0):
     if test == "grid":
         return F.grid_test_set(10)
     if test == "random":
-        return F.random_test_set(F._count(points, "points", 1), seed)   # named as this function's argument
+        return F.random_test_set(integer(points, "points", 1), seed)   # named as this function's argument
     raise ValueError(f"test must be one of {TESTS}, got {test!r}")
 
 
