@@ -15,7 +15,8 @@ Stage 3 (``FineNet``) sees a full-resolution colour crop (``CROP``×``CROP``
 pixels) centred on each tip so far (``fine_passes`` times, re-centred each
 time); it has one heatmap per finger at half the crop's resolution and the
 channel of the crop's own finger gives, by soft-argmax, the tip to a fraction
-of a pixel, plus a second visibility opinion.
+of a pixel, plus a second visibility opinion.  A tip the last pass moved more
+than ``recentre_px`` gets one more pass on a crop re-centred on it.
 
 The per-tip confidence is the sigmoid of the mean of the two stages'
 visibility logits; a frame whose hand probability is below one half reports
@@ -39,6 +40,7 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
+from .._arrays import is_real, whole_number
 from .common import DATA_DIR, N_TIPS, TRAINED_SIZE, Detections, as_batch
 
 __all__ = ["CNNDetector", "CoarseNet", "MidNet", "FineNet", "split_state", "MID_CROP", "soft_argmax",
@@ -51,7 +53,13 @@ MID_CROP = 48  # stage-2 crop side in half-resolution grey pixels (96 full-resol
 CROP = 64  # stage-3 crop side in full-resolution pixels (the tip cap and some of its finger)
 DEFAULT_WEIGHTS = os.path.join(DATA_DIR, "detector_cnn.pt")
 COARSE_RADIUS = 2  # stage-1 soft-argmax window (cells) around the maximum; None: the whole map
-FINE_PASSES = 1  # stage-3 passes, each re-centred on the last answer
+FINE_PASSES = 1  # stage-3 passes over every tip, each re-centred on the last answer
+#: after the passes, a tip its last pass moved farther than this (full-resolution pixels) from where its crop
+#: was cut gets one more pass, re-centred: the fine stage leans towards its crop's centre (None: never).
+#: Chosen on 400 validation renders (``heldout_set(400, seed=101)``): 95th percentile 2.57 px with one pass,
+#: 2.45 px with this re-pass (11.6 % of the tips re-passed), 2.32 px with a second pass for every tip (about a
+#: fifth more time); 1.0 px: 2.38 px but a tip sent 110 px off
+RECENTRE_PX = 2.0
 DUPLICATE_PX = 6.0  # two fingers' answers closer than this (full-resolution pixels) claim one tip
 EXCLUDE_CELLS = 2.0  # radius (stage-1 cells) round the claimed tips where a relocated finger may not look
 RETURN_PX = 6.0  # a relocated finger whose mid and fine stages bring it back this close claims the tip
@@ -339,12 +347,18 @@ class _Traced:
 class CNNDetector:
     """Coarse-to-fine CNN fingertip detector (see the module docstring)."""
 
-    def __init__(self, coarse, mid, fine, threads=None, coarse_radius=COARSE_RADIUS, fine_passes=FINE_PASSES):
+    def __init__(self, coarse, mid, fine, threads=None, coarse_radius=COARSE_RADIUS, fine_passes=FINE_PASSES,
+                 recentre_px=RECENTRE_PX):
         self.coarse = _fuse(coarse.eval())
         self.mid = None if mid is None else _fuse(mid.eval())
         self.fine = _fuse(fine.eval())
         self.coarse_radius = coarse_radius
-        self.fine_passes = int(fine_passes)
+        self.fine_passes = whole_number(fine_passes, "fine_passes")
+        if self.fine_passes < 0:
+            raise ValueError(f"fine_passes must be >= 0, got {fine_passes!r}")
+        if recentre_px is not None and not (is_real(recentre_px) and float(recentre_px) >= 0):
+            raise ValueError(f"recentre_px must be None or a number >= 0, got {recentre_px!r}")
+        self.recentre_px = None if recentre_px is None else float(recentre_px)
         for net in (self.coarse, self.mid, self.fine):
             if net is None:
                 continue
@@ -422,8 +436,13 @@ class CNNDetector:
         if len(idx):
             logit = vis_coarse[idx]
             for _ in range(fine_passes):
-                fxy, fvis = self._refine(imgs, idx, xy[idx], w, h)
+                start = xy[idx]
+                fxy, fvis = self._refine(imgs, idx, start, w, h)
                 xy[idx] = fxy
+            if fine_passes and self.recentre_px is not None:
+                sub = xy[idx]
+                self._recentre(imgs, idx, start, sub)
+                xy[idx] = sub
             if fine_passes:  # the fine stage's visibility opinion counts as much as the coarse one's
                 logit = 0.5 * (logit + fvis)
                 sub = xy[idx]
@@ -431,6 +450,25 @@ class CNNDetector:
                 xy[idx] = sub
             conf[idx] = 1.0 / (1.0 + np.exp(-logit))
         return Detections(xy=xy, confidence=conf, hand=hand)
+
+    def _recentre(self, imgs, idx, start, xy):
+        """One more stage-3 pass for the tips the last pass moved far (in place on ``xy``).
+
+        ``start`` (n, 5, 2) is where the last pass cut its crops, ``xy`` its
+        answers.  A tip that moved more than :attr:`recentre_px` sat that far
+        off its crop's centre, where the fine stage is least precise.  A crop
+        that re-centring would not move (at the image border) is not cut
+        again.  The new pass moves the tip only: the visibility opinion stays
+        the last full pass's (taking the new pass's reported a tenth more
+        hidden tips on validation renders, at no gain in pixel error).
+        """
+        h, w = imgs.shape[1:3]
+        far = np.linalg.norm(xy - start, axis=-1) > self.recentre_px
+        far &= np.any(crop_origins(xy, w, h) != crop_origins(start, w, h), axis=-1)
+        j, k = np.nonzero(far)
+        if not len(j):
+            return
+        xy[j, k] = self._refine_one(imgs, idx[j], xy[j, k], k)[0]
 
     def detect_right(self, images):
         """Quick detections for the pipeline's right-view check: the coarse and mid stages only.

@@ -112,6 +112,33 @@ def test_without_fine_pass_the_mid_stage_still_finds_tips(rendered):
         assert np.median(err) < 4.0, err
 
 
+def test_recentred_pass_is_a_second_pass_for_the_tips_that_moved(rendered):
+    # recentre_px=0 sends every tip whose crop would move through the fine stage again: the positions of
+    # fine_passes=2 (a tip whose re-centred crop is its old one would get its old answer back), with the
+    # first pass's visibility opinion
+    imgs = np.stack([im for im, _ in rendered])
+    two = CNNDetector.load(threads=2, fine_passes=2, recentre_px=None).detect(imgs)
+    one = CNNDetector.load(threads=2, recentre_px=None).detect(imgs)
+    every = CNNDetector.load(threads=2, recentre_px=0.0).detect(imgs)
+    np.testing.assert_allclose(every.xy, two.xy, atol=1e-3)
+    np.testing.assert_array_equal(every.confidence, one.confidence)
+    # a threshold no tip reaches leaves the one pass's answers; a middling one re-passes some tips
+    never = CNNDetector.load(threads=2, recentre_px=1e9).detect(imgs)
+    np.testing.assert_array_equal(never.xy, one.xy)
+    some = CNNDetector.load(threads=2, recentre_px=0.5).detect(imgs)
+    moved = np.linalg.norm(some.xy - one.xy, axis=-1) > 0
+    assert moved.any() and not moved.all()
+    np.testing.assert_allclose(some.xy[moved], two.xy[moved], atol=1e-3)
+
+
+@pytest.mark.parametrize("kwargs, match", [({"recentre_px": -1.0}, "recentre_px"), ({"recentre_px": float("nan")}, "recentre_px"),
+                                           ({"recentre_px": "2"}, "recentre_px"), ({"fine_passes": 1.5}, "fine_passes"),
+                                           ({"fine_passes": -1}, "fine_passes")])
+def test_fine_stage_settings_are_checked(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        CNNDetector.load(**kwargs)
+
+
 def _duplicate_case(second_bump):
     """A detector whose mid and fine stages know each finger (they snap to its tip within 60 px)
     and whose answer for finger 2 sits on finger 3's tip."""
