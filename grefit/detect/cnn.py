@@ -459,8 +459,9 @@ class CNNDetector:
         off its crop's centre, where the fine stage is least precise.  A crop
         that re-centring would not move (at the image border) is not cut
         again.  The new pass moves the tip only: the visibility opinion stays
-        the last full pass's (taking the new pass's reported a tenth more
-        hidden tips on validation renders, at no gain in pixel error).
+        the last full pass's (taking the new pass's reported 114 instead of
+        101 of the 200 hidden tips of the validation renders, at no gain in
+        pixel error).
         """
         h, w = imgs.shape[1:3]
         far = np.linalg.norm(xy - start, axis=-1) > self.recentre_px
