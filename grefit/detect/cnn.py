@@ -40,7 +40,7 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from .._arrays import is_real, whole_number
+from .._arrays import is_real, is_whole, whole_number
 from .common import DATA_DIR, N_TIPS, TRAINED_SIZE, Detections, as_batch
 
 __all__ = ["CNNDetector", "CoarseNet", "MidNet", "FineNet", "split_state", "MID_CROP", "soft_argmax",
@@ -352,7 +352,13 @@ class CNNDetector:
         self.coarse = _fuse(coarse.eval())
         self.mid = None if mid is None else _fuse(mid.eval())
         self.fine = _fuse(fine.eval())
-        self.coarse_radius = coarse_radius
+        # checked here: torch's errors at the first detect() named neither (arange's step sign, set_num_threads)
+        if coarse_radius is not None and not (is_whole(coarse_radius) and coarse_radius >= 0):
+            raise ValueError(f"coarse_radius must be None or a whole number >= 0, got {coarse_radius!r}")
+        self.coarse_radius = None if coarse_radius is None else int(coarse_radius)
+        if threads is not None and not (is_whole(threads) and threads >= 0):
+            raise ValueError(f"threads must be None or a whole number >= 0 (0: torch's setting), got {threads!r}")
+        threads = None if threads is None else int(threads)
         self.fine_passes = whole_number(fine_passes, "fine_passes")
         if self.fine_passes < 0:
             raise ValueError(f"fine_passes must be >= 0, got {fine_passes!r}")

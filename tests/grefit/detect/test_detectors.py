@@ -139,6 +139,16 @@ def test_fine_stage_settings_are_checked(kwargs, match):
         CNNDetector.load(**kwargs)
 
 
+@pytest.mark.parametrize("kwargs, match", [({"coarse_radius": -1}, "coarse_radius"), ({"coarse_radius": 1.5}, "coarse_radius"),
+                                           ({"coarse_radius": "2"}, "coarse_radius"), ({"threads": -1}, "threads"),
+                                           ({"threads": 1.5}, "threads"), ({"threads": "2"}, "threads")])
+def test_coarse_radius_and_threads_are_checked_when_built(kwargs, match):
+    # they were taken as given and failed at the first detect() in torch (a negative radius: arange's
+    # 'upper bound and lower bound inconsistent with step sign', threads: set_num_threads' RuntimeError)
+    with pytest.raises(ValueError, match=match):
+        CNNDetector.load(**kwargs)
+
+
 def _duplicate_case(second_bump):
     """A detector whose mid and fine stages know each finger (they snap to its tip within 60 px)
     and whose answer for finger 2 sits on finger 3's tip."""
