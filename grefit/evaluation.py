@@ -189,7 +189,8 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
 
     Returns
     -------
-    dict (see :func:`summarize`), plus ``detector`` and ``mode``.
+    dict (see :func:`summarize`), plus ``detector``, ``mode``, ``stereo`` (``tips``, ``fused``,
+    ``template`` or ``mono``) and ``refine``.
     """
     from .detect.common import Detections
     from .pipeline import Pipeline, load_detector
@@ -244,6 +245,7 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
     out = summarize(cmp, psom_err, seconds, len(angles))
     out["detector"] = det_name
     out["mode"] = "mono" if mono else "stereo"
+    out["stereo"] = "mono" if mono else pipe.stereo_mode  # as process's summary.json: which disparity source
     out["refine"] = pipe.refine
     if per_tip:
         out["per_tip"] = dict(cmp, psom_err_mm=psom_err)

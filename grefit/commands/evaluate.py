@@ -7,7 +7,8 @@ pixels and compares with the ground truth (:mod:`grefit.evaluation`).
 ``fingertip_mean_mm fingertip_max_mm angle_mean_deg angle_max_deg
 psom_stage_mean_mm psom_stage_max_mm detection_mean_px visible_fraction
 frames_per_second`` plus counts, ``all_visible``, ``with_hidden`` (postures
-with hidden fingertips, reported apart), ``per_finger`` and ``hand_length_mm``
+with hidden fingertips, reported apart), ``per_finger``, ``stereo`` (the disparity source, as
+``process``'s summary.json names it) and ``hand_length_mm``
 (the hand rendered, whose PSOMs recover it: ``--hand-length``, default 185).
 """
 

@@ -328,6 +328,18 @@ def test_evaluate_json_keys_and_bad_input(tmp_path, capsys):
     assert rc == 2 and "outside its limits" in cap.err
 
 
+def test_evaluate_json_names_the_stereo_mode_as_process_summary_does(capsys):
+    # found by probing: --stereo fused and the default tips gave JSON with the same keys and values for
+    # everything but the errors, so a saved summary could not tell which disparity source measured it
+    got = {}
+    for extra in ([], ["--stereo", "fused"], ["--stereo", "template"], ["--mono"]):
+        rc, cap = run(["evaluate", "--n", "2", "--detector", "oracle", "--json", "--quiet"] + extra, capsys)
+        assert rc == 0
+        got[tuple(extra)] = json.loads(cap.out)["stereo"]
+    assert got == {(): "tips", ("--stereo", "fused"): "fused", ("--stereo", "template"): "template",
+                   ("--mono",): "mono"}
+
+
 def test_a_run_resumed_with_other_labels_does_not_mix_them_in(clip, tmp_path, capsys, monkeypatch):
     # found by hand: an interrupted --labels run, resumed with another labels file, kept the first file's frames
     monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
