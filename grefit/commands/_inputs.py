@@ -126,6 +126,22 @@ def note_detector_size(rig, detector):
               f"{rig.image_size[0]}x{rig.image_size[1]}: {how}", file=sys.stderr)
 
 
+def note_detector_hand(hand, detector):
+    """A note on stderr where the hand is longer or shorter than the detectors learnt fingertips on.
+
+    The committed detectors were trained on renders of the default 185 mm
+    hand; outside :data:`~grefit.detect.common.TRAINED_HAND_RANGE_MM` the
+    CNN's pixel error grows and fewer tips pass the stereo checks.
+    """
+    from ..detect.common import TRAINED_HAND_RANGE_MM
+
+    lo, hi = TRAINED_HAND_RANGE_MM
+    L = hand.hand_length_mm
+    if detector in ("cnn", "llm") and not lo <= L <= hi:
+        print(f"note: the {detector} detector was trained on the {DEFAULT_HAND_LENGTH_MM:g} mm hand; at {L:g} mm "
+              f"(outside {lo:g}..{hi:g}) expect larger fingertip errors and fewer tips measured", file=sys.stderr)
+
+
 def detector_min_side(detector):
     """The smallest image side (pixels) the named detector runs on (its crops must fit); 0 for others."""
     if detector == "cnn":

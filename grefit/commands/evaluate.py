@@ -103,7 +103,7 @@ def run(args):
 
     from ..evaluation import evaluate_postures, random_test_postures
     from ..render import RenderError, RenderStyle
-    from ._inputs import check_mode_options, check_stereo_rig, load_palm_pose, load_postures_json, load_rig, note_detector_size
+    from ._inputs import check_mode_options, check_stereo_rig, load_palm_pose, load_postures_json, load_rig, note_detector_hand, note_detector_size
 
     check_seed(args.seed)
     hand = hand_from_args(args)
@@ -120,6 +120,7 @@ def run(args):
         angles = random_test_postures(args.n, args.seed, hand, mono=args.mono)
     # notes only once every check passed: a user's mistake stays one line on stderr
     note_detector_size(rig, args.detector)
+    note_detector_hand(hand, args.detector)
     if args.postures and args.n is not None:  # the file decides; say so rather than drop the option silently
         print(f"grefit evaluate: note: --n {args.n} is ignored: every posture of {args.postures} is evaluated",
               file=sys.stderr)

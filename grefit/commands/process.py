@@ -97,7 +97,7 @@ def _rig_key(rig, palm):
 def prepare(args):
     """Check every input before anything is written; return the pieces of the run."""
     from ..stereo_video import VideoError
-    from ._inputs import check_mode_options, check_stereo_rig, load_palm_pose, load_rig, note_detector_size
+    from ._inputs import check_mode_options, check_stereo_rig, load_palm_pose, load_rig, note_detector_hand, note_detector_size
 
     if args.batch < 1:
         raise UsageError(f"--batch must be positive, got {args.batch}")
@@ -133,6 +133,7 @@ def prepare(args):
             raise UsageError(f"{q} exists (use --force to overwrite)")
     # notes only once every check passed: a user's mistake stays one line on stderr
     note_detector_size(rig, None if args.labels else args.detector)
+    note_detector_hand(hand, None if args.labels else args.detector)
     if args.mono and (args.right or args.side_by_side):
         # said, not silent: the user may have expected the right view to count
         print(f"note: --mono uses the left view alone; {'the right half of ' + args.left if args.side_by_side else args.right}"

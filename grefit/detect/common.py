@@ -7,11 +7,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Detections", "as_batch", "DATA_DIR", "N_TIPS", "TRAINED_SIZE"]
+__all__ = ["Detections", "as_batch", "DATA_DIR", "N_TIPS", "TRAINED_SIZE", "TRAINED_HAND_RANGE_MM"]
 
 N_TIPS = 5
 #: (width, height) of the views the committed detectors learnt from (the default rig's renders)
 TRAINED_SIZE = (640, 480)
+#: hand lengths (mm) within which the CNN's error stays near that of the 185 mm hand it learnt from
+#: (``grefit evaluate --n 60 --hand-length L``: detection 1.41 px at 160 mm and 0.95 px at 210, against 2.44 px
+#: at 140 and 1.78 px at 230, with fewer tips measured)
+TRAINED_HAND_RANGE_MM = (160.0, 210.0)
 # the committed weights live in the repository's data/ folder
 DATA_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "data")
 

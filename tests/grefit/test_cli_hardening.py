@@ -275,6 +275,20 @@ def test_evaluate_notes_views_of_another_size_than_the_detectors_learnt(tmp_path
     assert "trained on" not in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("length, detector, noted", [(140, "cnn", True), (240, "cnn", True), (160, "cnn", False),
+                                                      (210, "cnn", False), (140, "oracle", False)])
+def test_evaluate_notes_a_hand_far_from_the_one_the_detectors_learnt(capsys, length, detector, noted):
+    # the CNN learnt the 185 mm hand: at 140 mm its pixel error was 2.4 px (1.4 at 160), said rather than silent
+    from grefit.cli import main
+
+    argv = ["evaluate", "--n", "1", "--hand-length", str(length), "--detector", detector, "--json", "--quiet"]
+    assert main(argv) == 0
+    cap = capsys.readouterr()
+    assert ("trained on the 185 mm hand" in cap.err) == noted and "fingertip_mean_mm" in cap.out
+    if noted:
+        assert f"at {length} mm" in cap.err and cap.err.count("\n") == 1
+
+
 def test_views_smaller_than_the_detectors_crops_are_a_one_line_error(tmp_path, capsys):
     # 64x48 views: the CNN's 96-px and the LLM's 80-px crops do not fit; it was a traceback from the detector
     K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])

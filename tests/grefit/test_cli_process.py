@@ -462,3 +462,12 @@ def test_a_damaged_checkpoint_chunk_is_processed_again(clip, tmp_path, use_label
     assert rc == 0 and "resuming at frame 4" in cap.out
     assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
     assert (out / "fingertips.csv").read_text() == (ref / "fingertips.csv").read_text()
+
+
+def test_process_notes_a_hand_far_from_the_one_the_detectors_learnt(clip, tmp_path, use_labels, capsys):
+    rc, cap = run(process_args(clip, tmp_path / "a", "--hand-length", "240"), capsys)
+    assert rc == 0 and "trained on the 185 mm hand; at 240 mm" in cap.err
+    # true pixels from a labels file: no detector, nothing to note
+    rc, cap = run(process_args(clip, tmp_path / "b", "--hand-length", "240", "--labels", str(clip / "labels.json")),
+                  capsys)
+    assert rc == 0 and "trained on" not in cap.err
