@@ -97,3 +97,12 @@ def test_render_a_mistake_beside_an_ignored_column_is_one_line(tmp_path, capsys,
     rc = main(["render", str(tmp_path / "a.csv"), "--out", str(out)])
     lines = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("grefit render: error:"), lines
+
+
+@pytest.mark.parametrize("extra", ["thumb_cmc_abd", " thumb_cmc_abd", "frame"])
+def test_render_refuses_a_repeated_column(tmp_path, capsys, extra):
+    # csv.DictReader keeps the last of two like-named columns: the first one's angles were dropped silently
+    write_csv(tmp_path / "a.csv", [[0, *np.zeros(20), 30.0]], header=("frame",) + JOINT_NAMES + (extra,))
+    assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
+    assert f"column {extra.strip()} appears more than once" in capsys.readouterr().err
+    assert not (tmp_path / "o.mp4").exists()
