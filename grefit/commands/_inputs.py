@@ -191,11 +191,20 @@ def check_limits(a, where, hand):
         raise UsageError(f"{where}: {outside}")
 
 
+class _JsonObject(dict):
+    """A JSON object that remembers the keys it held more than once (json keeps the last silently)."""
+
+    def __init__(self, pairs):
+        super().__init__(pairs)
+        keys = [k for k, _ in pairs]
+        self.repeated = sorted({k for k in keys if keys.count(k) > 1})
+
+
 def load_postures_json(path, hand=None):
     """(N, 20) degrees from a JSON list of ``{joint name: degrees}`` objects."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8-sig"))  # -sig: an editor's byte-order mark
+    try:  # -sig: an editor's byte-order mark
+        data = json.loads(path.read_text(encoding="utf-8-sig"), object_pairs_hook=_JsonObject)
     except FileNotFoundError:
         raise UsageError(f"postures file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:
@@ -204,6 +213,9 @@ def load_postures_json(path, hand=None):
         raise UsageError(f"{path}: invalid JSON ({e})") from None
     if not isinstance(data, list) or not data:
         raise UsageError(f"{path}: expected a non-empty JSON list of posture objects")
+    for i, p in enumerate(data):
+        if getattr(p, "repeated", None):
+            raise UsageError(f"{path}: posture {i}: {p.repeated[0]} appears more than once")
     return np.stack([posture_from_mapping(p, f"{path}: posture {i}", hand) for i, p in enumerate(data)])
 
 

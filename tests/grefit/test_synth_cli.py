@@ -71,6 +71,8 @@ def test_synth_postures_one_frame_each(tmp_path):
         ('{"index_pip_flex": 3', ["invalid JSON"]),
         ('[{"index_pip_flex": "ten"}]', ["index_pip_flex"]),
         ("[]", ["non-empty"]),
+        # json keeps the last of two like-named keys: the first angle was dropped silently
+        ('[{"index_pip_flex": 10, "index_pip_flex": 50}]', ["posture 0", "index_pip_flex", "more than once"]),
     ],
 )
 def test_bad_postures_are_one_line_errors(tmp_path, capsys, content, words):
