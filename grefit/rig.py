@@ -26,6 +26,7 @@ import numpy as np
 from psom._io import atomic_path
 
 from ._arrays import float_array, generator, is_real
+from ._json import JsonObject
 
 __all__ = [
     "StereoRig",
@@ -513,11 +514,14 @@ class PalmPose:
         if not path.is_file():
             raise FileNotFoundError(f"palm pose file not found: {path}")
         try:
-            d = json.loads(path.read_text(encoding="utf-8-sig"))  # -sig: an editor's byte-order mark
+            # -sig: an editor's byte-order mark
+            d = json.loads(path.read_text(encoding="utf-8-sig"), object_pairs_hook=JsonObject)
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: invalid JSON ({e})") from None
         if not isinstance(d, dict):
             raise ValueError(f"{path}: expected a JSON object with 'R' and 't'")
+        if d.repeated:  # json kept the last of the two silently
+            raise ValueError(f"{path}: {d.repeated[0]!r} appears more than once")
         try:
             return cls.from_dict(d)
         except ValueError as e:

@@ -12,6 +12,7 @@ import numpy as np
 
 from psom._cli import UsageError
 
+from .._json import JsonObject
 from ..hand import JOINT_NAMES, N_JOINTS, HandModel
 
 
@@ -191,20 +192,11 @@ def check_limits(a, where, hand):
         raise UsageError(f"{where}: {outside}")
 
 
-class _JsonObject(dict):
-    """A JSON object that remembers the keys it held more than once (json keeps the last silently)."""
-
-    def __init__(self, pairs):
-        super().__init__(pairs)
-        keys = [k for k, _ in pairs]
-        self.repeated = sorted({k for k in keys if keys.count(k) > 1})
-
-
 def load_postures_json(path, hand=None):
     """(N, 20) degrees from a JSON list of ``{joint name: degrees}`` objects."""
     path = Path(path)
     try:  # -sig: an editor's byte-order mark
-        data = json.loads(path.read_text(encoding="utf-8-sig"), object_pairs_hook=_JsonObject)
+        data = json.loads(path.read_text(encoding="utf-8-sig"), object_pairs_hook=JsonObject)
     except FileNotFoundError:
         raise UsageError(f"postures file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:

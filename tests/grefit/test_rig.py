@@ -106,6 +106,20 @@ def test_palm_pose_round_trip(tmp_path):
         PalmPose(np.diag([1.0, 1.0, -1.0]), [0, 0, 0])
 
 
+def test_palm_pose_file_with_a_key_written_twice_is_refused(tmp_path, capsys):
+    # json keeps the last of two like-named keys: the palm would silently sit where the second 't' says
+    PalmPose(np.eye(3), [0.0, 0.0, 0.35]).save(tmp_path / "p.json")
+    text = (tmp_path / "p.json").read_text()
+    (tmp_path / "twice.json").write_text(text.replace('"t":', '"t": [0.0, 0.0, 0.5],\n  "t":', 1))
+    assert PalmPose.load(tmp_path / "p.json").t[2] == 0.35
+    with pytest.raises(ValueError, match="'t' appears more than once"):
+        PalmPose.load(tmp_path / "twice.json")
+    from grefit.cli import main
+
+    assert main(["evaluate", "--n", "1", "--palm", str(tmp_path / "twice.json"), "--detector", "oracle", "--quiet"]) == 2
+    assert "appears more than once" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     "text, match",
     [

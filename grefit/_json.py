@@ -1,0 +1,16 @@
+"""Reading JSON that people edit by hand: a key written twice is an error, not a silent overwrite."""
+
+from __future__ import annotations
+
+
+class JsonObject(dict):
+    """A JSON object (``json.loads(..., object_pairs_hook=JsonObject)``) that remembers the keys it held twice.
+
+    ``json`` keeps the last of two like-named keys and drops the first
+    without a word; ``repeated`` lists such keys, sorted, for the reader to refuse.
+    """
+
+    def __init__(self, pairs):
+        super().__init__(pairs)
+        keys = [k for k, _ in pairs]
+        self.repeated = sorted({k for k in keys if keys.count(k) > 1})
