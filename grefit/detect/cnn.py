@@ -445,15 +445,12 @@ class CNNDetector:
                 start = xy[idx]
                 fxy, fvis = self._refine(imgs, idx, start, w, h)
                 xy[idx] = fxy
-            if fine_passes and self.recentre_px is not None:
-                sub = xy[idx]
-                self._recentre(imgs, idx, start, sub)
-                xy[idx] = sub
-            if fine_passes:  # the fine stage's visibility opinion counts as much as the coarse one's
-                logit = 0.5 * (logit + fvis)
-                sub = xy[idx]
-                self._resolve_duplicates(imgs[idx], heat[torch.as_tensor(idx)].numpy(), sub, logit, vis_coarse[idx])
-                xy[idx] = sub
+            if fine_passes:  # fxy: the last pass's answers, settled in place before they go back into xy
+                if self.recentre_px is not None:
+                    self._recentre(imgs, idx, start, fxy)
+                logit = 0.5 * (logit + fvis)  # the fine stage's visibility opinion counts as much as the coarse one's
+                self._resolve_duplicates(imgs[idx], heat[torch.as_tensor(idx)].numpy(), fxy, logit, vis_coarse[idx])
+                xy[idx] = fxy
             conf[idx] = 1.0 / (1.0 + np.exp(-logit))
         return Detections(xy=xy, confidence=conf, hand=hand)
 
