@@ -6,7 +6,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._basis import _lagrange_basis, barycentric_weights, contract_grid, lagrange_columns, tensor_basis
-from ._checks import real_array, real_number
+from ._checks import integer, real_array, real_number
 from ._nodes import grid_points, validate_axes
 from ._search import CompletionResult, Schedule, levenberg_marquardt
 from ._threads import one_blas_thread
@@ -655,15 +655,13 @@ class LocalPSOM(PSOM):
 
     @max_shifts.setter
     def max_shifts(self, ms):
-        if isinstance(ms, bool) or not isinstance(ms, (int, np.integer)) or ms < 0:
-            raise ValueError(f"max_shifts must be a non-negative integer, got {ms!r}")
-        self._max_shifts = int(ms)
+        # as every count in psom: TypeError for a non-integer, ValueError below the least
+        self._max_shifts = integer(ms, "max_shifts", 0)
 
     def _prepare(self):
         super()._prepare()
         k = self.window
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 2:
-            raise ValueError(f"window must be an integer >= 2, got {k!r}")
+        k = integer(k, "window", 2)
         if k > min(self.shape):
             raise ValueError(f"window={k} exceeds the grid's {min(self.shape)} nodes on its smallest axis")
         self._window = int(k)

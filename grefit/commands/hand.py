@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 from psom._cli import UsageError
 
@@ -13,7 +14,7 @@ def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print joints, limits and segment lengths as JSON")
     add_hand_length_argument(p, "the hand described (and exported)")
     p.add_argument("--export", metavar="MESH", help="also write the posed mesh (.glb or .obj)")
-    p.add_argument("--gesture", default="open", metavar="NAME", help="posture of the exported mesh (default open)")
+    p.add_argument("--gesture", metavar="NAME", help="posture of the exported mesh (default open)")
     p.add_argument("--force", action="store_true", help="overwrite an existing --export file")
 
 
@@ -22,6 +23,8 @@ def run(args):
     desc = hand.describe()
     if args.export:
         _export(args, hand)
+    elif args.gesture is not None:  # it poses the exported mesh only: say so rather than drop it silently
+        print(f"grefit hand: note: --gesture {args.gesture} is ignored without --export", file=sys.stderr)
     if args.json:
         print(json.dumps(desc, indent=2))
         return 0
@@ -43,12 +46,13 @@ def _export(args, hand):
     from ..synth import GESTURES
     from ._inputs import check_writable
 
-    if args.gesture not in GESTURES:
-        raise UsageError(f"unknown gesture {args.gesture!r}; known: {', '.join(sorted(GESTURES))}")
+    gesture = args.gesture or "open"
+    if gesture not in GESTURES:
+        raise UsageError(f"unknown gesture {gesture!r}; known: {', '.join(sorted(GESTURES))}")
     path = Path(args.export)
     if path.suffix.lower() not in (".glb", ".obj"):
         raise UsageError(f"--export must end in .glb or .obj, got {path.name!r}")
     if not path.parent.is_dir():
         raise UsageError(f"folder does not exist: {path.parent}")
     check_writable([path], args.force)
-    export_mesh(path, GESTURES[args.gesture], hand=hand)
+    export_mesh(path, GESTURES[gesture], hand=hand)

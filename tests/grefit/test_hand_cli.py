@@ -23,3 +23,14 @@ def test_hand_mesh_export(tmp_path):
     assert main(["hand", "--export", str(tmp_path / "h.obj")]) == 0
     assert (tmp_path / "h.obj").stat().st_size > 1000
     assert main(["hand", "--export", str(tmp_path / "h.glb")]) == 2  # exists, no --force
+
+
+def test_hand_gesture_without_export_is_noted(capsys, tmp_path):
+    # --gesture poses the exported mesh only: without --export it would have been dropped without a word
+    assert main(["hand", "--json", "--gesture", "fist"]) == 0
+    err = capsys.readouterr().err
+    assert "--gesture fist is ignored without --export" in err
+    assert main(["hand", "--json"]) == 0
+    assert capsys.readouterr().err == ""
+    assert main(["hand", "--export", str(tmp_path / "h.obj"), "--gesture", "nosuch"]) == 2
+    assert not (tmp_path / "h.obj").exists()

@@ -96,9 +96,10 @@ def test_from_function_names_func():
 
 def test_local_psom_max_shifts_is_checked():
     # max_shifts=-1 ran no search at all and returned the start node with cost 0
-    for bad in (-1, "a", 1.5):
-        with pytest.raises(ValueError, match="max_shifts"):
+    for bad, err in ((-1, ValueError), ("a", TypeError), (1.5, TypeError), (True, TypeError)):
+        with pytest.raises(err, match="max_shifts"):
             psom.LocalPSOM.from_function(AX, _map, window=2, max_shifts=bad)
+    assert psom.LocalPSOM.from_function(AX, _map, window=2, max_shifts=np.int64(0)).max_shifts == 0
 
 
 def test_node_helpers_name_lo_hi_and_refuse_coinciding_nodes():

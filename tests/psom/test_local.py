@@ -49,6 +49,12 @@ def test_window_larger_than_grid_is_rejected():
         psom.LocalPSOM([np.linspace(0, 1, 3)] * 2, np.zeros((3, 3, 1)), window=4)
 
 
+@pytest.mark.parametrize("window, err", [(1, ValueError), (2.5, TypeError), (True, TypeError), ("3", TypeError)])
+def test_window_must_be_an_integer_of_at_least_two(window, err):
+    with pytest.raises(err, match="window"):
+        psom.LocalPSOM([np.linspace(0, 1, 4)] * 2, np.zeros((4, 4, 1)), window=window)
+
+
 @pytest.mark.parametrize("k", [2, 3])
 def test_cost_is_that_of_the_returned_x_when_the_window_moved_last(k):
     """cost = sum_k p_k (x_k - w_k(s*))^2 with w the local manifold at s*, also where the search ended on a window move."""
