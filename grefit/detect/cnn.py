@@ -65,6 +65,26 @@ EXCLUDE_CELLS = 2.0  # radius (stage-1 cells) round the claimed tips where a rel
 RETURN_PX = 6.0  # a relocated finger whose mid and fine stages bring it back this close claims the tip
 #: views whose width differs from :data:`TRAINED_SIZE`'s by more than this fraction are detected resized to it
 RESCALE_TOL = 0.1
+#: a tip whose stage-1 map holds a second candidate (at least ``RUNNER_UP_CELLS`` cells from its peak) within
+#: this many logits of the peak is not reported (see :meth:`CNNDetector._withhold_ambiguous`); None: all reported
+AMBIGUITY_GAP = None
+RUNNER_UP_CELLS = 3
+
+
+def peak_gap(logits, radius=RUNNER_UP_CELLS):
+    """How far each map's peak stands above its runner-up: (N, C, H, W) -> (N, C) logits.
+
+    The runner-up is the largest logit more than ``radius`` cells (Euclidean)
+    from the map's maximum: a second place where the tip could be.  A map
+    with no cell that far gives ``inf``.
+    """
+    n, c, h, w = logits.shape
+    flat = logits.reshape(n, c, h * w)
+    top, am = flat.max(-1)
+    gy, gx = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    d2 = (gy.reshape(-1) - (am // w)[..., None]) ** 2 + (gx.reshape(-1) - (am % w)[..., None]) ** 2
+    runner = flat.masked_fill(d2 <= radius ** 2, float("-inf")).max(-1).values
+    return top - runner
 
 
 def _cbr(cin, cout, k=3, s=1, d=1):
@@ -348,7 +368,7 @@ class CNNDetector:
     """Coarse-to-fine CNN fingertip detector (see the module docstring)."""
 
     def __init__(self, coarse, mid, fine, threads=None, coarse_radius=COARSE_RADIUS, fine_passes=FINE_PASSES,
-                 recentre_px=RECENTRE_PX):
+                 recentre_px=RECENTRE_PX, ambiguity_gap=AMBIGUITY_GAP):
         self.coarse = _fuse(coarse.eval())
         self.mid = None if mid is None else _fuse(mid.eval())
         self.fine = _fuse(fine.eval())
@@ -365,6 +385,9 @@ class CNNDetector:
         if recentre_px is not None and not (is_real(recentre_px) and float(recentre_px) >= 0):
             raise ValueError(f"recentre_px must be None or a number >= 0, got {recentre_px!r}")
         self.recentre_px = None if recentre_px is None else float(recentre_px)
+        if ambiguity_gap is not None and not (is_real(ambiguity_gap) and float(ambiguity_gap) >= 0):
+            raise ValueError(f"ambiguity_gap must be None or a number >= 0, got {ambiguity_gap!r}")
+        self.ambiguity_gap = None if ambiguity_gap is None else float(ambiguity_gap)
         for net in (self.coarse, self.mid, self.fine):
             if net is None:
                 continue
@@ -451,6 +474,8 @@ class CNNDetector:
                 logit = 0.5 * (logit + fvis)  # the fine stage's visibility opinion counts as much as the coarse one's
                 self._resolve_duplicates(imgs[idx], heat[torch.as_tensor(idx)].numpy(), fxy, logit, vis_coarse[idx])
                 xy[idx] = fxy
+            if self.ambiguity_gap is not None:
+                logit = self._withhold_ambiguous(heat[torch.as_tensor(idx)], logit)
             conf[idx] = 1.0 / (1.0 + np.exp(-logit))
         return Detections(xy=xy, confidence=conf, hand=hand)
 
@@ -473,6 +498,20 @@ class CNNDetector:
         if not len(j):
             return
         xy[j, k] = self._refine_one(imgs, idx[j], xy[j, k], k)[0]
+
+    def _withhold_ambiguous(self, heat, logit):
+        """Visibility logits (n, 5) with the tips of ambiguous stage-1 maps set to -inf (not reported).
+
+        Most gross errors (an answer on another finger or another part of the
+        hand) come from a stage-1 map with two candidate places of nearly the
+        same strength, where stage 1 picked the wrong one and the finer
+        stages, seeing only its crop, refined it faithfully.  A tip whose map
+        has a runner-up (:func:`peak_gap`) within :attr:`ambiguity_gap` logits
+        of its peak is not reported: a missing tip costs the pipeline less
+        than a wrong one.
+        """
+        ambiguous = peak_gap(heat).numpy() < self.ambiguity_gap
+        return np.where(ambiguous, -np.inf, logit)
 
     def detect_right(self, images):
         """Quick detections for the pipeline's right-view check: the coarse and mid stages only.

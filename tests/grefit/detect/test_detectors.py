@@ -131,9 +131,46 @@ def test_recentred_pass_is_a_second_pass_for_the_tips_that_moved(rendered):
     np.testing.assert_allclose(some.xy[moved], two.xy[moved], atol=1e-3)
 
 
+def test_peak_gap_is_the_peak_over_the_runner_up_beyond_the_radius():
+    from grefit.detect.cnn import peak_gap
+
+    m = torch.zeros(2, 1, 7, 9)
+    m[0, 0, 3, 4] = 5.0
+    m[0, 0, 3, 6] = 4.5  # 2 cells off: within radius 2, not a runner-up
+    m[0, 0, 0, 0] = 1.5  # sqrt(9 + 16) = 5 cells off
+    m[1, 0, 1, 1] = 2.0
+    m[1, 0, 5, 7] = 1.75  # the second candidate of a map with two modes
+    np.testing.assert_allclose(peak_gap(m, radius=2).numpy(), [[3.5], [0.25]])
+    np.testing.assert_allclose(peak_gap(m, radius=4.9).numpy()[0], [3.5])
+    # (0, 0), exactly 5 cells off, is within radius 5, and no cell lies farther: nothing competes
+    assert np.isinf(peak_gap(m, radius=5).numpy()[0]).all()
+    assert np.isinf(peak_gap(m, radius=20).numpy()).all()
+
+
+def test_ambiguous_tips_are_withheld_and_nothing_else_changes(rendered):
+    from grefit.detect.cnn import _to_tensor, peak_gap, shrink
+
+    imgs = np.stack([im for im, _ in rendered])
+    free = CNNDetector.load(threads=2, ambiguity_gap=None)
+    base = free.detect(imgs)
+    with torch.inference_mode():
+        heat, _ = free.coarse(_to_tensor(shrink(imgs, free.coarse.down)))
+    gap = peak_gap(heat).numpy()
+    g = float(np.median(gap[base.confidence > 0]))  # a threshold that withholds some of the reported tips
+    det = CNNDetector.load(threads=2, ambiguity_gap=g).detect(imgs)
+    np.testing.assert_array_equal(det.xy, base.xy)
+    np.testing.assert_array_equal(det.hand, base.hand)
+    withheld = gap < g
+    assert withheld.any() and (~withheld & (base.confidence > 0)).any()
+    np.testing.assert_array_equal(det.confidence[withheld], 0.0)
+    np.testing.assert_array_equal(det.confidence[~withheld], base.confidence[~withheld])
+
+
 @pytest.mark.parametrize("kwargs, match", [({"recentre_px": -1.0}, "recentre_px"), ({"recentre_px": float("nan")}, "recentre_px"),
                                            ({"recentre_px": "2"}, "recentre_px"), ({"fine_passes": 1.5}, "fine_passes"),
-                                           ({"fine_passes": -1}, "fine_passes")])
+                                           ({"fine_passes": -1}, "fine_passes"), ({"ambiguity_gap": -0.5}, "ambiguity_gap"),
+                                           ({"ambiguity_gap": "1"}, "ambiguity_gap"),
+                                           ({"ambiguity_gap": float("nan")}, "ambiguity_gap")])
 def test_fine_stage_settings_are_checked(kwargs, match):
     with pytest.raises(ValueError, match=match):
         CNNDetector.load(**kwargs)
