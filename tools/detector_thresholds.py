@@ -52,7 +52,7 @@ def main(argv=None):
     det = CNNDetector.load(args.weights, threads=2, ambiguity_gap=None)
     d = detect_all(det, images)
     with torch.inference_mode():
-        gap = np.concatenate([peak_gap(det.coarse(_to_tensor(shrink(images[j:j + 32], det.coarse.down)))[0]).numpy()
+        gap = np.concatenate([peak_gap(det.coarse(_to_tensor(shrink(images[j:j + 32], det.coarse.down)))[0])
                               for j in range(0, len(images), 32)])
     vis = visible & hand[:, None]
     hidden = hand[:, None] & ~visible

@@ -17,6 +17,9 @@ time); it has one heatmap per finger at half the crop's resolution and the
 channel of the crop's own finger gives, by soft-argmax, the tip to a fraction
 of a pixel, plus a second visibility opinion.  A tip the last pass moved more
 than ``recentre_px`` gets one more pass on a crop re-centred on it.
+A tip whose stage-1 map has a second candidate nearly as strong as its peak
+(within ``ambiguity_gap`` logits) is not reported: most gross errors start
+there.
 
 The per-tip confidence is the sigmoid of the mean of the two stages'
 visibility logits; a frame whose hand probability is below one half reports
@@ -65,9 +68,13 @@ EXCLUDE_CELLS = 2.0  # radius (stage-1 cells) round the claimed tips where a rel
 RETURN_PX = 6.0  # a relocated finger whose mid and fine stages bring it back this close claims the tip
 #: views whose width differs from :data:`TRAINED_SIZE`'s by more than this fraction are detected resized to it
 RESCALE_TOL = 0.1
-#: a tip whose stage-1 map holds a second candidate (at least ``RUNNER_UP_CELLS`` cells from its peak) within
-#: this many logits of the peak is not reported (see :meth:`CNNDetector._withhold_ambiguous`); None: all reported
-AMBIGUITY_GAP = None
+#: a tip whose stage-1 map holds a second candidate (more than ``RUNNER_UP_CELLS`` cells from its peak) within
+#: this many logits of the peak is not reported (see :meth:`CNNDetector._withhold_ambiguous`); None: all reported.
+#: Chosen on validation renders (``tools/detector_thresholds.py``: 2000 frames of seed 102), the smallest
+#: threshold of the sweep at which they meet the issue's mean <= 1.0 px and p95 <= 2.5 px: it withholds 2.1 % of
+#: the reported visible tips, gross errors (> 10 px) 73 -> 40, mean 1.20 -> 0.98 px, p95 2.62 -> 2.41 px, misses
+#: 1.3 -> 3.3 %; 1.5 withholds 1.2 % (1.04 / 2.47 px), 3 withholds 4.5 % (0.93 / 2.32 px)
+AMBIGUITY_GAP = 2.0
 RUNNER_UP_CELLS = 3
 
 
@@ -76,15 +83,17 @@ def peak_gap(logits, radius=RUNNER_UP_CELLS):
 
     The runner-up is the largest logit more than ``radius`` cells (Euclidean)
     from the map's maximum: a second place where the tip could be.  A map
-    with no cell that far gives ``inf``.
+    with no cell that far gives ``inf``.  (numpy: a third of torch's time on
+    these small maps, 0.09 ms for one frame's five.)
     """
-    n, c, h, w = logits.shape
-    flat = logits.reshape(n, c, h * w)
-    top, am = flat.max(-1)
-    gy, gx = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
-    d2 = (gy.reshape(-1) - (am // w)[..., None]) ** 2 + (gx.reshape(-1) - (am % w)[..., None]) ** 2
-    runner = flat.masked_fill(d2 <= radius ** 2, float("-inf")).max(-1).values
-    return top - runner
+    a = np.asarray(logits, dtype=np.float32)
+    n, c, h, w = a.shape
+    a = a.reshape(n, c, h * w)
+    am = a.argmax(-1)
+    gy, gx = np.divmod(np.arange(h * w), w)
+    d2 = (gy - (am // w)[..., None]) ** 2 + (gx - (am % w)[..., None]) ** 2
+    runner = np.where(d2 > radius ** 2, a, -np.inf).max(-1)
+    return np.take_along_axis(a, am[..., None], -1)[..., 0] - runner
 
 
 def _cbr(cin, cout, k=3, s=1, d=1):
@@ -468,14 +477,15 @@ class CNNDetector:
                 start = xy[idx]
                 fxy, fvis = self._refine(imgs, idx, start, w, h)
                 xy[idx] = fxy
+            heat_seen = heat[torch.as_tensor(idx)].numpy()  # the stage-1 maps of the frames with a hand
             if fine_passes:  # fxy: the last pass's answers, settled in place before they go back into xy
                 if self.recentre_px is not None:
                     self._recentre(imgs, idx, start, fxy)
                 logit = 0.5 * (logit + fvis)  # the fine stage's visibility opinion counts as much as the coarse one's
-                self._resolve_duplicates(imgs[idx], heat[torch.as_tensor(idx)].numpy(), fxy, logit, vis_coarse[idx])
+                self._resolve_duplicates(imgs[idx], heat_seen, fxy, logit, vis_coarse[idx])
                 xy[idx] = fxy
             if self.ambiguity_gap is not None:
-                logit = self._withhold_ambiguous(heat[torch.as_tensor(idx)], logit)
+                logit = self._withhold_ambiguous(heat_seen, logit)
             conf[idx] = 1.0 / (1.0 + np.exp(-logit))
         return Detections(xy=xy, confidence=conf, hand=hand)
 
@@ -510,7 +520,7 @@ class CNNDetector:
         of its peak is not reported: a missing tip costs the pipeline less
         than a wrong one.
         """
-        ambiguous = peak_gap(heat).numpy() < self.ambiguity_gap
+        ambiguous = peak_gap(heat) < self.ambiguity_gap
         return np.where(ambiguous, -np.inf, logit)
 
     def detect_right(self, images):

@@ -140,11 +140,11 @@ def test_peak_gap_is_the_peak_over_the_runner_up_beyond_the_radius():
     m[0, 0, 0, 0] = 1.5  # sqrt(9 + 16) = 5 cells off
     m[1, 0, 1, 1] = 2.0
     m[1, 0, 5, 7] = 1.75  # the second candidate of a map with two modes
-    np.testing.assert_allclose(peak_gap(m, radius=2).numpy(), [[3.5], [0.25]])
-    np.testing.assert_allclose(peak_gap(m, radius=4.9).numpy()[0], [3.5])
+    np.testing.assert_allclose(peak_gap(m, radius=2), [[3.5], [0.25]])
+    np.testing.assert_allclose(peak_gap(m, radius=4.9)[0], [3.5])
     # (0, 0), exactly 5 cells off, is within radius 5, and no cell lies farther: nothing competes
-    assert np.isinf(peak_gap(m, radius=5).numpy()[0]).all()
-    assert np.isinf(peak_gap(m, radius=20).numpy()).all()
+    assert np.isinf(peak_gap(m, radius=5)[0]).all()
+    assert np.isinf(peak_gap(m, radius=20)).all()
 
 
 def test_ambiguous_tips_are_withheld_and_nothing_else_changes(rendered):
@@ -155,7 +155,7 @@ def test_ambiguous_tips_are_withheld_and_nothing_else_changes(rendered):
     base = free.detect(imgs)
     with torch.inference_mode():
         heat, _ = free.coarse(_to_tensor(shrink(imgs, free.coarse.down)))
-    gap = peak_gap(heat).numpy()
+    gap = peak_gap(heat)
     g = float(np.median(gap[base.confidence > 0]))  # a threshold that withholds some of the reported tips
     det = CNNDetector.load(threads=2, ambiguity_gap=g).detect(imgs)
     np.testing.assert_array_equal(det.xy, base.xy)
