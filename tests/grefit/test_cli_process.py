@@ -166,7 +166,8 @@ def test_the_rate_is_the_loops_wall_time_and_survives_an_old_checkpoint(clip, tm
     out = tmp_path / "run"
     assert run(process_args(clip, out), capsys)[0] == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["frames_per_second"] == pytest.approx(N / s["timings_s"]["wall_s"], rel=1e-2)  # wall_s is rounded
+    # summary.json rounds the seconds to 4 places: with the labels' fast detection that is a few per cent
+    assert N / s["frames_per_second"] == pytest.approx(s["timings_s"]["wall_s"], abs=5e-5 + 1e-12)
     # a checkpoint from before the wall time was kept: the stages' seconds stand in for it
     monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
     use_labels(interrupt_at=8)
@@ -180,8 +181,8 @@ def test_the_rate_is_the_loops_wall_time_and_survives_an_old_checkpoint(clip, tm
     s = json.loads((out / "summary.json").read_text())
     t = s["timings_s"]
     assert "wall_s" not in t
-    assert s["frames_per_second"] == pytest.approx(N / sum(t[k] for k in ("decode_s", "detect_s", "stereo_s",
-                                                                            "psom_s", "refine_s")), rel=1e-2)
+    assert N / s["frames_per_second"] == pytest.approx(sum(t[k] for k in ("decode_s", "detect_s", "stereo_s",
+                                                                          "psom_s", "refine_s")), abs=5 * 5e-5 + 1e-12)
 
 
 def test_partial_of_other_inputs_needs_force(clip, tmp_path, use_labels, capsys):
