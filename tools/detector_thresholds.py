@@ -64,8 +64,9 @@ def main(argv=None):
         rep = base if g is None else base & (gap >= g)
         e = err[vis & rep]
         withheld = (vis & base & ~rep).sum() / max(1, (vis & base).sum())
+        stats = f"{e.mean():7.3f} | {np.percentile(e, 95):6.3f}" if e.size else "    n/a |    n/a"  # no tip reported
         print(f"{'none' if g is None else f'{g:g}':>12} | {withheld:8.2%} | {int((e > GROSS_PX).sum()):5d} | "
-              f"{e.mean():7.3f} | {np.percentile(e, 95):6.3f} | {(vis & ~rep).sum() / vis.sum():9.4f} | "
+              f"{stats} | {(vis & ~rep).sum() / max(1, vis.sum()):9.4f} | "
               f"{(hidden & rep).sum() / max(1, hidden.sum()):.3f}")
     return 0
 
