@@ -46,7 +46,7 @@ def _export(args, hand):
     from ..synth import GESTURES
     from ._inputs import check_writable
 
-    gesture = args.gesture or "open"
+    gesture = "open" if args.gesture is None else args.gesture  # not `or`: --gesture "" is no gesture, not the default
     if gesture not in GESTURES:
         raise UsageError(f"unknown gesture {gesture!r}; known: {', '.join(sorted(GESTURES))}")
     path = Path(args.export)

@@ -34,3 +34,10 @@ def test_hand_gesture_without_export_is_noted(capsys, tmp_path):
     assert capsys.readouterr().err == ""
     assert main(["hand", "--export", str(tmp_path / "h.obj"), "--gesture", "nosuch"]) == 2
     assert not (tmp_path / "h.obj").exists()
+
+
+def test_hand_empty_gesture_is_refused_not_taken_for_the_default(capsys, tmp_path):
+    # `args.gesture or "open"` exported the open hand for --gesture "" and returned 0
+    assert main(["hand", "--export", str(tmp_path / "h.obj"), "--gesture", ""]) == 2
+    assert "unknown gesture ''" in capsys.readouterr().err
+    assert not (tmp_path / "h.obj").exists()
