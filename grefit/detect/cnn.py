@@ -87,6 +87,11 @@ def peak_gap(logits, radius=RUNNER_UP_CELLS):
     these small maps, 0.09 ms for one frame's five.)
     """
     a = np.asarray(logits, dtype=np.float32)
+    if a.ndim != 4 or a.shape[2] * a.shape[3] == 0:
+        raise ValueError(f"logits must be maps (N, C, H, W) of at least one cell, got shape {a.shape}")
+    # a negative radius was squared into a positive one, NaN made every map unambiguous (inf)
+    if not (is_real(radius) and float(radius) >= 0):
+        raise ValueError(f"radius must be a number >= 0 (cells), got {radius!r}")
     n, c, h, w = a.shape
     a = a.reshape(n, c, h * w)
     am = a.argmax(-1)

@@ -147,6 +147,18 @@ def test_peak_gap_is_the_peak_over_the_runner_up_beyond_the_radius():
     assert np.isinf(peak_gap(m, radius=20)).all()
 
 
+@pytest.mark.parametrize("logits, radius, match", [(np.zeros((1, 5, 30)), 3, "logits"), (np.zeros((1, 5, 0, 40)), 3, "logits"),
+                                                   (np.zeros((1, 5, 30, 40)), -3, "radius"),
+                                                   (np.zeros((1, 5, 30, 40)), float("nan"), "radius"),
+                                                   (np.zeros((1, 5, 30, 40)), "3", "radius")])
+def test_peak_gap_refuses_other_shapes_and_radii(logits, radius, match):
+    # a (N, C, W) map was numpy's unpacking error; radius -3 answered as 3 and NaN as inf (nothing ambiguous)
+    from grefit.detect.cnn import peak_gap
+
+    with pytest.raises(ValueError, match=match):
+        peak_gap(logits, radius=radius)
+
+
 def test_ambiguous_tips_are_withheld_and_nothing_else_changes(rendered):
     from grefit.detect.cnn import _to_tensor, peak_gap, shrink
 
