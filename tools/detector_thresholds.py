@@ -40,6 +40,8 @@ def main(argv=None):
         gaps = [float(g) for g in args.gaps.split(",") if g.strip()]
     except ValueError:
         ap.error(f"--gaps must be numbers separated by commas, got {args.gaps!r}")
+    if not gaps or not all(np.isfinite(g) and g >= 0 for g in gaps):  # NaN would withhold every tip
+        ap.error(f"--gaps must be numbers >= 0, got {args.gaps!r}")
     if args.n <= 0:
         ap.error(f"--n must be positive, got {args.n}")
 
