@@ -387,21 +387,13 @@ class CNNDetector:
         self.mid = None if mid is None else _fuse(mid.eval())
         self.fine = _fuse(fine.eval())
         # checked here: torch's errors at the first detect() named neither (arange's step sign, set_num_threads)
-        if coarse_radius is not None and not (is_whole(coarse_radius) and coarse_radius >= 0):
-            raise ValueError(f"coarse_radius must be None or a whole number >= 0, got {coarse_radius!r}")
-        self.coarse_radius = None if coarse_radius is None else int(coarse_radius)
-        if threads is not None and not (is_whole(threads) and threads >= 0):
-            raise ValueError(f"threads must be None or a whole number >= 0 (0: torch's setting), got {threads!r}")
-        threads = None if threads is None else int(threads)
+        self.coarse_radius = _optional_setting(coarse_radius, "coarse_radius", whole=True)
+        threads = _optional_setting(threads, "threads", whole=True, note=" (0: torch's setting)")
         self.fine_passes = whole_number(fine_passes, "fine_passes")
         if self.fine_passes < 0:
             raise ValueError(f"fine_passes must be >= 0, got {fine_passes!r}")
-        if recentre_px is not None and not (is_real(recentre_px) and float(recentre_px) >= 0):
-            raise ValueError(f"recentre_px must be None or a number >= 0, got {recentre_px!r}")
-        self.recentre_px = None if recentre_px is None else float(recentre_px)
-        if ambiguity_gap is not None and not (is_real(ambiguity_gap) and float(ambiguity_gap) >= 0):
-            raise ValueError(f"ambiguity_gap must be None or a number >= 0, got {ambiguity_gap!r}")
-        self.ambiguity_gap = None if ambiguity_gap is None else float(ambiguity_gap)
+        self.recentre_px = _optional_setting(recentre_px, "recentre_px")
+        self.ambiguity_gap = _optional_setting(ambiguity_gap, "ambiguity_gap")
         for net in (self.coarse, self.mid, self.fine):
             if net is None:
                 continue
@@ -636,6 +628,16 @@ class CNNDetector:
         fh, fcls = self.fine(_to_tensor(crops.reshape(-1, CROP, CROP, 3)))
         fvis = torch.diagonal(fcls.reshape(len(idx), N_TIPS, N_TIPS), dim1=1, dim2=2).numpy()
         return _own_tips(fh, orig), fvis
+
+
+def _optional_setting(v, name, whole=False, note=""):
+    """A detector setting that may be None, else a number >= 0: None, int (``whole``) or float; ValueError naming it."""
+    if v is None:
+        return None
+    ok = is_whole(v) if whole else is_real(v)
+    if not (ok and float(v) >= 0):  # NaN fails here too
+        raise ValueError(f"{name} must be None or {'a whole number' if whole else 'a number'} >= 0{note}, got {v!r}")
+    return int(v) if whole else float(v)
 
 
 def _cut_crops(images, rows, orig, size):
