@@ -71,10 +71,12 @@ RESCALE_TOL = 0.1
 #: a tip whose stage-1 map holds a second candidate (more than ``RUNNER_UP_CELLS`` cells from its peak) within
 #: this many logits of the peak is not reported (see :meth:`CNNDetector._withhold_ambiguous`); None: all reported.
 #: Chosen on validation renders (``tools/detector_thresholds.py``: 2000 frames of seed 102), the smallest
-#: threshold of the sweep at which they meet the issue's mean <= 1.0 px and p95 <= 2.5 px: it withholds 2.1 % of
-#: the reported visible tips, gross errors (> 10 px) 73 -> 40, mean 1.20 -> 0.98 px, p95 2.62 -> 2.41 px, misses
-#: 1.3 -> 3.3 %; 1.5 withholds 1.2 % (1.04 / 2.47 px), 3 withholds 4.5 % (0.93 / 2.32 px)
-AMBIGUITY_GAP = 2.0
+#: threshold of the sweep at which the one-sided 95 % bootstrap upper bounds of their mean and 95th percentile
+#: meet the issue's mean <= 1.0 px and p95 <= 2.5 px (held-out sets scatter round the validation figure by about
+#: 0.07 px in the mean): it withholds 4.5 % of the reported visible tips, gross errors (> 10 px) 73 -> 33, mean
+#: 1.20 -> 0.93 px (bound 0.98), p95 2.62 -> 2.32 px (bound 2.41), misses 1.3 -> 5.7 %.  2.0, the first choice
+#: (the point figures alone meet the targets), withholds 2.1 %: 0.98 px (bound 1.06) / 2.41 px (bound 2.51)
+AMBIGUITY_GAP = 3.0
 RUNNER_UP_CELLS = 3
 
 
