@@ -17,8 +17,9 @@ threshold.
 
 The rule behind ``AMBIGUITY_GAP``: the smallest threshold of the sweep whose
 upper bounds meet the issue's targets (mean <= 1.0 px, p95 <= 2.5 px), so
-that a fresh held-out set meets them too, not merely the validation set on
-average; the last line names it.
+that the detector meets them with 95 % confidence, not merely this draw of
+validation frames (a single fresh set adds its own scatter and can still miss
+by a little); the last line names it.
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ os.environ.setdefault("__EGL_VENDOR_LIBRARY_FILENAMES", "/usr/share/glvnd/egl_ve
 GAPS = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 GROSS_PX = 10.0
 TARGET_MEAN_PX, TARGET_P95_PX = 1.0, 2.5  # the detection issue's accuracy targets
+# the table's header cells; each column is as wide as its header
+COLUMNS = ("gap (logits)", "withheld", "gross > 10 px", "mean px (95 % upper)", "p95 px (95 % upper)",
+           "miss rate", "false-tip rate")
 
 
 def main(argv=None):
@@ -55,14 +59,19 @@ def main(argv=None):
         ap.error(f"--n must be positive, got {args.n}")
     if args.boot <= 0:
         ap.error(f"--boot must be positive, got {args.boot}")
+    if args.seed < 0:
+        ap.error(f"--seed must be non-negative, got {args.seed}")
 
     import torch
 
     from grefit.detect.cnn import CNNDetector, _to_tensor, peak_gap, shrink
     from grefit.detect.evaluate import detect_all, heldout_set, reported
 
+    try:  # before the renders: a wrong path should not cost them
+        det = CNNDetector.load(args.weights, threads=2, ambiguity_gap=None)
+    except (OSError, ValueError) as e:  # the loader names the file and what it is not
+        ap.error(f"--weights: {e}")
     images, tips, visible, hand = heldout_set(args.n, seed=args.seed, progress=True)
-    det = CNNDetector.load(args.weights, threads=2, ambiguity_gap=None)
     d = detect_all(det, images)
     with torch.inference_mode():
         gap = np.concatenate([peak_gap(det.coarse(_to_tensor(shrink(images[j:j + 32], det.coarse.down)))[0])
@@ -72,41 +81,56 @@ def main(argv=None):
     err = np.linalg.norm(d.xy - tips, axis=-1)
     base = reported(d)
     print(f"{args.n} renders of seed {args.seed}: {int(vis.sum())} visible tips, {int(hidden.sum())} hidden")
-    print("gap (logits) | withheld | gross > 10 px | mean px (95 % upper) | p95 px (95 % upper) | miss rate | false-tip rate")
-    resamples = np.random.default_rng(0).integers(0, args.n, size=(args.boot, args.n))  # frames, drawn with replacement
+    print(" | ".join(COLUMNS))
     chosen = None
     for g in [None] + gaps:
         rep = base if g is None else base & (gap >= g)
         used = vis & rep
         e = err[used]
         withheld = (vis & base & ~rep).sum() / max(1, (vis & base).sum())
-        stats, ok = "    n/a          |    n/a         ", False  # no tip reported
+        mean = p95 = "n/a"  # no tip reported
         if e.size:
-            upper = _upper_bounds(err, used, resamples)
-            stats = f"{e.mean():7.3f} ({upper[0]:6.3f}) | {np.percentile(e, 95):6.3f} ({upper[1]:6.3f})"
-            ok = upper[0] <= TARGET_MEAN_PX and upper[1] <= TARGET_P95_PX
-        if ok and g is not None and chosen is None:
-            chosen = g
-        print(f"{'none' if g is None else f'{g:g}':>12} | {withheld:8.2%} | {int((e > GROSS_PX).sum()):5d} | "
-              f"{stats} | {(vis & ~rep).sum() / max(1, vis.sum()):9.4f} | "
-              f"{(hidden & rep).sum() / max(1, hidden.sum()):.3f}")
-    print("smallest threshold whose upper bounds meet mean <= 1.0 px and p95 <= 2.5 px: "
+            upper = _upper_bounds(err, used, args.boot)
+            mean, p95 = (f"{s:.3f} ({u:.3f})" for s, u in zip((e.mean(), np.percentile(e, 95)), upper))
+            # a NaN bound (no resample held a reported tip) meets nothing
+            if upper[0] <= TARGET_MEAN_PX and upper[1] <= TARGET_P95_PX and g is not None:
+                chosen = g if chosen is None else min(chosen, g)  # --gaps may come in any order
+        cells = ("none" if g is None else f"{g:g}", f"{withheld:.2%}", str(int((e > GROSS_PX).sum())), mean, p95,
+                 f"{(vis & ~rep).sum() / max(1, vis.sum()):.4f}", f"{(hidden & rep).sum() / max(1, hidden.sum()):.3f}")
+        print(" | ".join(c.rjust(len(h)) for c, h in zip(cells, COLUMNS)))
+    print(f"smallest threshold whose upper bounds meet mean <= {TARGET_MEAN_PX} px and p95 <= {TARGET_P95_PX} px: "
           + ("none of the sweep" if chosen is None else f"{chosen:g}"))
     return 0
 
 
-def _upper_bounds(err, used, resamples, level=95.0):
+def _resamples(n, k, seed=0):
+    """``k`` resamples of ``n`` frames, drawn with replacement, seeded: (n,) frame indices each.
+
+    One at a time, so that ``--boot`` costs time, not memory; the same ``seed``
+    gives every threshold the same resamples.
+    """
+    rng = np.random.default_rng(seed)
+    for _ in range(k):
+        yield rng.integers(0, n, size=n)
+
+
+def _upper_bounds(err, used, boot, level=95.0, seed=0):
     """One-sided ``level`` % bootstrap upper bounds of the mean and the 95th percentile of ``err[used]``.
 
-    ``resamples`` (k, n) are frame indices drawn with replacement: the tips of
-    a frame stay together, as they share its hand and its scene.
+    ``err``, ``used`` (n, 5): per-tip pixel errors and whether a tip counts.
+    ``boot`` resamples of the frames (:func:`_resamples`), so that the tips of
+    a frame stay together, as they share its hand and its scene; a resample
+    holding no counted tip has no statistic and is left out.  Returns (mean
+    bound, p95 bound) in px, NaN where no resample held a counted tip.
     """
     means, p95s = [], []
-    for idx in resamples:
+    for idx in _resamples(len(err), boot, seed):
         e = err[idx][used[idx]]
         if e.size:
             means.append(e.mean())
             p95s.append(np.percentile(e, 95))
+    if not means:
+        return np.nan, np.nan
     return np.percentile(means, level), np.percentile(p95s, level)
 
 
