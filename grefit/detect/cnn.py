@@ -17,9 +17,9 @@ time); it has one heatmap per finger at half the crop's resolution and the
 channel of the crop's own finger gives, by soft-argmax, the tip to a fraction
 of a pixel, plus a second visibility opinion.  A tip the last pass moved more
 than ``recentre_px`` gets one more pass on a crop re-centred on it.
-A tip whose stage-1 map has a second candidate nearly as strong as its peak
-(within ``ambiguity_gap`` logits) is not reported: most gross errors start
-there.
+A tip whose stage-1 map has a second candidate within ``ambiguity_gap``
+logits of its peak (:data:`AMBIGUITY_GAP` by default) is not reported: most
+gross errors start there.
 
 The per-tip confidence is the sigmoid of the mean of the two stages'
 visibility logits; a frame whose hand probability is below one half reports
