@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault("__EGL_VENDOR_LIBRARY_FILENAMES", "/usr/share/glvnd/egl_vendor.d/50_mesa.json")
 
-GAPS = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+GAPS = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 GROSS_PX = 10.0
 TARGET_MEAN_PX, TARGET_P95_PX = 1.0, 2.5  # the detection issue's accuracy targets
 # the table's header cells; each column is as wide as its header
