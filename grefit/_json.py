@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
+
+def repeated_names(names):
+    """The names that occur more than once in ``names``, sorted (JSON keys, CSV header cells)."""
+    return sorted(k for k, count in Counter(names).items() if count > 1)
+
 
 class JsonObject(dict):
     """A JSON object (``json.loads(..., object_pairs_hook=JsonObject)``) that remembers the keys it held twice.
@@ -12,5 +19,4 @@ class JsonObject(dict):
 
     def __init__(self, pairs):
         super().__init__(pairs)
-        keys = [k for k, _ in pairs]
-        self.repeated = sorted({k for k in keys if keys.count(k) > 1})
+        self.repeated = repeated_names(k for k, _ in pairs)

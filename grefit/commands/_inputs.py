@@ -12,7 +12,7 @@ import numpy as np
 
 from psom._cli import UsageError
 
-from .._json import JsonObject
+from .._json import JsonObject, repeated_names
 from ..hand import JOINT_NAMES, N_JOINTS, HandModel
 
 
@@ -227,7 +227,7 @@ def load_angles_csv(path, hand=None):
         raise UsageError(f"angles file not found: {path}") from None
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise UsageError(f"cannot read angles CSV {path}: {e}") from None
-    repeated = sorted({c for c in header if c and header.count(c) > 1})  # blank ones (trailing commas) are ignored
+    repeated = repeated_names(c for c in header if c)  # blank ones (trailing commas) are ignored
     if repeated:  # DictReader would keep the last of two like-named columns and drop the first silently
         raise UsageError(f"{path}: column {repeated[0]} appears more than once")
     missing = [c for c in ("frame",) + JOINT_NAMES if c not in header]
