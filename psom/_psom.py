@@ -660,11 +660,10 @@ class LocalPSOM(PSOM):
 
     def _prepare(self):
         super()._prepare()
-        k = self.window
-        k = integer(k, "window", 2)
+        k = integer(self.window, "window", 2)
         if k > min(self.shape):
             raise ValueError(f"window={k} exceeds the grid's {min(self.shape)} nodes on its smallest axis")
-        self._window = int(k)
+        self._window = k
         # every window's local node coordinates and barycentric weights, per axis
         self._win_nodes = [np.lib.stride_tricks.sliding_window_view(a, k) for a in self.axes]
         self._win_bw = [barycentric_weights(wn) for wn in self._win_nodes]

@@ -476,7 +476,8 @@ class CNNDetector:
                 start = xy[idx]
                 fxy, fvis = self._refine(imgs, idx, start, w, h)
                 xy[idx] = fxy
-            heat_seen = heat[torch.as_tensor(idx)].numpy()  # the stage-1 maps of the frames with a hand
+            if fine_passes or self.ambiguity_gap is not None:  # the stage-1 maps of the frames with a hand
+                heat_seen = heat[torch.as_tensor(idx)].numpy()
             if fine_passes:  # fxy: the last pass's answers, settled in place before they go back into xy
                 if self.recentre_px is not None:
                     self._recentre(imgs, idx, start, fxy)
