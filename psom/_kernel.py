@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from ._search import GOOD_GAIN, POOR_GAIN
+
 
 @njit(cache=True, inline="always", fastmath=True, error_model="numpy")
 def _basis_1d(x, w, n, s, l, dl):
@@ -180,6 +182,18 @@ def _lm(s, xb, Pb, table, use_table, lo, hi, span, max_iter, tol, ftol, atol,
             c_try += p[c] * rt[c] * rt[c]
         nit += 1
         accept = c_try < cost
+        # the gain ratio, as in _search.gain_ratio
+        pred = 0.0
+        for i in range(m):
+            di = s[i] - s_try[i]
+            ad = 0.0
+            for j in range(m):
+                ad += A[i, j] * (s[j] - s_try[j])
+            pred += di * (2.0 * g[i] - ad)
+        if pred > 0:
+            rho = (cost - c_try) / pred
+        else:
+            rho = np.inf if c_try < cost else 0.0
         c_old = cost
         lam_old = lam
         if accept:
@@ -190,7 +204,10 @@ def _lm(s, xb, Pb, table, use_table, lo, hi, span, max_iter, tol, ftol, atol,
                 for i in range(m):
                     J[i, c] = Jt[i, c]
             cost = c_try
-            lam *= 0.1
+            if rho > GOOD_GAIN:
+                lam *= 0.1
+            elif rho < POOR_GAIN:
+                lam *= 10.0
         else:
             lam *= 10.0
         if t < steps_fixed:

@@ -175,6 +175,52 @@ def solve_spd(A, b, damping=None):
     return np.stack(x)
 
 
+#: the gain ratio above which an accepted step lowers the damping, and below
+#: which it raises it (between the two it stays)
+GOOD_GAIN, POOR_GAIN = 0.75, 0.25
+
+
+def gain_ratio(actual, d, g, A):
+    """The cost's actual decrease over the decrease the Gauss-Newton model predicts.
+
+    For ``C(s) = sum_k p_k r_k^2`` with ``g = J^T P r`` and ``A = J^T P J``, the
+    model predicts ``2 g.d - d^T A d`` for the step ``s -> s - d``.  Where the
+    residual at the minimum is large, the model misjudges the curvature (the
+    second derivatives of w times r are left out): a step can then lower the
+    cost by a sliver and still be accepted, and without this ratio the damping
+    kept falling, so the iteration swung across the minimum until its
+    iterations ran out.
+
+    Parameters
+    ----------
+    actual : (B,) float
+    d : (m, B) float
+    g : (m, B) float
+    A : nested list, ``A[i][j]`` (B,) for j <= i
+
+    Returns
+    -------
+    rho : (B,) float; +inf where the model predicts no decrease but the cost fell
+    """
+    m = len(d)
+    pred = 2.0 * (g * d).sum(0)
+    for i in range(m):
+        pred -= A[i][i] * d[i] * d[i]
+        for j in range(i):
+            pred -= 2.0 * A[i][j] * d[i] * d[j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.where(pred > 0, actual / np.where(pred > 0, pred, 1.0), np.where(actual > 0, np.inf, 0.0))
+    return rho
+
+
+def damping_factor(accepted, rho):
+    """Levenberg-Marquardt's damping update: /10 after a step the model predicted
+    well, x10 after a rejected step or one that gained less than a quarter of
+    the prediction, unchanged between (Fletcher's rule, with Marquardt's
+    factors)."""
+    return np.where(accepted & (rho > GOOD_GAIN), 0.1, np.where(accepted & (rho >= POOR_GAIN), 1.0, 10.0))
+
+
 def levenberg_marquardt(evaluate, x, p, table, s, lo, hi, max_iter, tol, atol, ftol=1e-7):
     """Minimise ``sum_k p_k(t) (w_k(s) - x_k)^2`` for a batch of queries.
 
@@ -249,11 +295,13 @@ def levenberg_marquardt(evaluate, x, p, table, s, lo, hi, max_iter, tol, atol, f
         out_iter[idx] += 1
         acc = C_t < C
         step = (np.abs(S_try - S) / span).max(0)
+        d = S - S_try
+        rho = gain_ratio(C - C_t, d, g, A)
         S = np.where(acc, S_try, S)
         R = np.where(acc, R_t, R)
         J = np.where(acc, J_t, J)
         C_old, C = C, np.where(acc, C_t, C)
-        lam_old, lam = lam, np.where(acc, lam * 0.1, lam * 10.0)
+        lam_old, lam = lam, lam * damping_factor(acc, rho)
         if t < steps_fixed:
             continue
         small = (C_old - C_t <= ftol * C_old) | (step <= tol) | (C_t <= At)

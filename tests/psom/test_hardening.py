@@ -78,6 +78,32 @@ def test_schedule_cost_is_under_the_final_weights_when_max_iter_is_the_schedule_
         np.testing.assert_allclose(res.cost, ((res.x - q)[:, 2:] ** 2).sum(axis=1), rtol=1e-9, atol=1e-300)
 
 
+def _pan_tilt(S):
+    """The unit line-of-sight vector of a pan-tilt head, (B, 2) rad -> (B, 3)."""
+    return np.c_[np.cos(S[:, 1]) * np.cos(S[:, 0]), np.cos(S[:, 1]) * np.sin(S[:, 0]), np.sin(S[:, 1])]
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_targets_far_off_the_manifold_settle_on_the_least_squares_optimum(engine):
+    """Large residuals: the Gauss-Newton model then halves the curvature, and a damping
+    that fell after every accepted step let the search swing across the optimum (the
+    ray (2, 0, 0): pan +-0.14 until the iterations ran out).  Compared with scipy's
+    least_squares on the same manifold, box and start."""
+    from scipy.optimize import least_squares
+
+    net = psom.PSOM.from_function([np.linspace(-1, 1, 6), np.linspace(-0.5, 0.5, 6)], _pan_tilt)
+    net.engine = engine
+    res = net.complete(np.array([2.0, 0.0, 0.0]), [1, 1, 1])
+    assert res.converged and np.abs(res.s).max() < 1e-6
+    X = np.random.default_rng(3).normal(scale=1.5, size=(300, 3))
+    res = net.complete(X, [1, 1, 1])
+    lo, hi = net.box
+    ref = np.array([2 * least_squares(lambda s, x=x: net.manifold(s) - x, s0, jac=net.jacobian, bounds=(lo, hi),
+                                      xtol=1e-14, ftol=1e-14, gtol=1e-14).cost for x, s0 in zip(X, res.s)])
+    assert res.converged.mean() >= 0.99
+    assert np.all(res.cost <= ref * (1 + 1e-6) + 1e-12)
+
+
 # -- construction --------------------------------------------------------------
 
 def test_complex_axes_are_a_type_error():
