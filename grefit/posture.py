@@ -81,8 +81,8 @@ _P_CPL = 25.0         # per percent of the coupling defect (strong: 1 % ~ 5 px)
 #: its slowest query stops, so the iteration cap bounds the cost per batch: 10
 #: iterations, a step tolerance of 1e-5 of the box and one restart give the
 #: same mean fingertip error over 1000 random postures as 50 iterations, 1e-10
-#: and four restarts (0.096 mm; max 0.34 against 0.30 mm), about six times
-#: faster (``tools/bench_posture.py``).
+#: and four restarts (0.096 mm; max 0.30 mm both), about six times faster
+#: (``tools/bench_posture.py``).
 SEARCH = {"max_iter": 10, "tol": 1e-5, "max_restarts": 1, "restart_cost": 1e-6}
 
 #: Mono mode: a pixel's line of sight can cross a digit's (coupled, 2-DOF)
@@ -217,7 +217,7 @@ class HandPosture:
         enough for the box to reach the joint limits on every axis (Chebyshev
         zeros lie inside the range); a wider box lets the best match stray
         where the interpolation is poorest, beyond the outer nodes, and be
-        clipped back (0.1 gave single errors of 2.8 mm, this 0.34 mm at most
+        clipped back (0.1 gave single errors of 2.8 mm, this 0.30 mm at most
         over 3 x 1000 random postures).
     search : dict, optional
         Keyword arguments of :meth:`psom.PSOM.complete` (default :data:`SEARCH`).
