@@ -2,8 +2,10 @@
 
 ``E(s) = sum_k p_k (x_k - w_k(s))^2`` is minimised by a Levenberg-Marquardt
 iteration run on all queries at once: the damping ``lambda`` is kept per
-query, divided by 10 after an accepted step and multiplied by 10 after a
-rejected one (Walter 1997); the iterate is projected onto a box in ``S``.
+query, divided by 10 after a step whose decrease the Gauss-Newton model
+predicted well and multiplied by 10 after a rejected or a poorly predicted
+one (:func:`damping_factor`; Walter 1997 divides after every accepted step);
+the iterate is projected onto a box in ``S``.
 """
 
 from __future__ import annotations
