@@ -27,7 +27,10 @@ class PSOM:
     ----------
     axes : sequence of m (n_i,) float arrays
         Node coordinates per axis, strictly increasing (equidistant, Chebyshev
-        zeros, or anything else; see :func:`psom.chebyshev_nodes`).
+        zeros, or anything else; see :func:`psom.chebyshev_nodes`), in units
+        that give the axes comparable spans: the search's damping is one
+        number for all axes (radians beside millimetres converge worse far
+        off the manifold; README, psom section).
     weights : (n_1, ..., n_m, d) float array
         The reference vectors (training samples) at the grid nodes.
     margin : float, default 0.1
