@@ -231,9 +231,8 @@ class PSOM:
             if s0.shape[0] not in (1, B):
                 raise ValueError(f"s0 must have shape ({self.m},) or ({B}, {self.m}), got {s0.shape}")
             s0 = np.broadcast_to(s0, (B, self.m))
-        for name, v in (("max_iter", max_iter), ("max_restarts", max_restarts)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        # as every count in psom: TypeError for a non-integer (5.0), ValueError below 0
+        max_iter, max_restarts = integer(max_iter, "max_iter", 0), integer(max_restarts, "max_restarts", 0)
         tol, ftol, restart_cost = (_non_negative(v, name) for v, name in
                                    ((tol, "tol"), (ftol, "ftol"), (restart_cost, "restart_cost")))
         margin = self.margin if margin is None else _validate_margin(margin)

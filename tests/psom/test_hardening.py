@@ -50,6 +50,9 @@ def test_local_psom_outside_flag_with_zero_margin():
     ("tol", "a", TypeError), ("tol", -1.0, ValueError), ("tol", np.nan, ValueError),
     ("ftol", "a", TypeError), ("ftol", -1e-3, ValueError),
     ("restart_cost", "a", TypeError), ("restart_cost", -1.0, ValueError), ("restart_cost", np.inf, ValueError),
+    # counts as everywhere in psom (window, max_shifts): TypeError for a non-integer, ValueError below the least
+    ("max_iter", 5.0, TypeError), ("max_iter", True, TypeError), ("max_iter", -1, ValueError),
+    ("max_restarts", 2.5, TypeError), ("max_restarts", -1, ValueError),
 ])
 def test_search_options_are_checked(net, name, value, error):
     with pytest.raises(error, match=name):
