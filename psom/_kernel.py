@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+# numba freezes these globals at compile time, and its on-disk cache watches this file only:
+# after changing them in _search, edit this file too (or clear psom/__pycache__)
 from ._search import GOOD_GAIN, POOR_GAIN
 
 
