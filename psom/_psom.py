@@ -729,15 +729,26 @@ class LocalPSOM(PSOM):
         # window serves, so manifold(s*) -- the next window's -- is not what
         # it fitted.  Search once more in that window, confined to its region:
         # the returned x is then the window's, and cost describes it.
-        off = np.flatnonzero(np.any(self._window_start(s.T) != used, axis=1))
+        at = self._window_start(s.T)
+        off = np.flatnonzero(np.any(at != used, axis=1))
         if off.size:
-            rlo, rhi = self._window_region(used[off])
-            blo, bhi = np.maximum(rlo.T, lo[:, None]), np.minimum(rhi.T, hi[:, None])
             p_off = (P[:, off] if table is None else np.repeat(table[-1][:, None], off.size, axis=1))
-            st, c, cv, nit = levenberg_marquardt(self._window_evaluator(used[off], cols), x[:, off], p_off, None,
-                                                 np.clip(s[:, off], blo, bhi), blo, bhi, max_iter, tol, atol[off], ftol)
-            s[:, off], cost[off], conv[off] = st, c, cv
-            n_iter[off] += nit
+            # both windows of the pair, each confined to its region: the better answer is kept (where a
+            # solution lies in the other window's region, the last window's confined search ends on the border)
+            best = None
+            for wins in (used[off], at[off]):
+                rlo, rhi = self._window_region(wins)
+                blo, bhi = np.maximum(rlo.T, lo[:, None]), np.minimum(rhi.T, hi[:, None])
+                st, c, cv, nit = levenberg_marquardt(self._window_evaluator(wins, cols), x[:, off], p_off, None,
+                                                     np.clip(s[:, off], blo, bhi), blo, bhi, max_iter, tol, atol[off],
+                                                     ftol)
+                n_iter[off] += nit
+                if best is None:
+                    best = [st, c, cv]
+                else:
+                    better = c < best[1]
+                    best = [np.where(better, st, best[0]), np.where(better, c, best[1]), np.where(better, cv, best[2])]
+            s[:, off], cost[off], conv[off] = best
         # every s* now lies in the region of the window its cost was taken on: cost describes manifold(s*)
         return s, cost, conv, n_iter
 

@@ -114,3 +114,23 @@ def test_a_search_ending_on_a_window_move_is_confined_to_its_window():
         scan = (p * (w - x[q]) ** 2).sum(1).min()
         worst = max(worst, res.cost[q] - scan)
     assert worst <= 1e-6
+
+
+def test_a_ping_pong_between_windows_keeps_the_better_of_the_two_windows():
+    """A redundant planar 3-link arm under a decaying soft goal on its base joint: the window
+    swung between two cells, and the search confined to the last one ended on its region's
+    border with the tip 2.8 % of the reach off (cost 8e-4 of the spread), though the other
+    window's region holds an exact answer (the full PSOM finds one next to it)."""
+    def planar3(S):
+        a, L = np.cumsum(S, axis=1), np.array([0.5, 0.4, 0.3])
+        return np.c_[S, (L * np.cos(a)).sum(1), (L * np.sin(a)).sum(1)]
+
+    axes = [psom.chebyshev_nodes(4, -1, 1), psom.chebyshev_nodes(5, 0.2, 1.8), psom.chebyshev_nodes(6, 0.2, 1.8)]
+    local = psom.LocalPSOM.from_function(axes, planar3, window=3)
+    # base-joint goal, then the tip (x, y)
+    q = np.array([[-0.8219112015666603, np.nan, np.nan, 0.574305730464416, 0.9644477747748411],
+                  [0.5531762868997243, np.nan, np.nan, 0.5326509516812923, 0.3819034929183119]])
+    res = local.complete(q, psom.Schedule.decay([0, 0, 0, 1, 1], [1, 0, 0, 0, 0], steps=10))
+    np.testing.assert_allclose(res.x[:, 3:], q[:, 3:], atol=1e-9)
+    np.testing.assert_allclose(res.x, local.manifold(res.s), atol=1e-12)  # cost and x are those of s*'s window
+    assert np.all(res.cost < 1e-16)
