@@ -20,6 +20,8 @@ def add_arguments(p):
 
 def run(args):
     hand = hand_from_args(args)
+    if args.gesture is not None:  # a misspelt name is an error with or without --export
+        _gesture(args.gesture)
     desc = hand.describe()
     if args.export:
         _export(args, hand)
@@ -46,9 +48,7 @@ def _export(args, hand):
     from ..synth import GESTURES
     from ._inputs import check_writable
 
-    gesture = "open" if args.gesture is None else args.gesture  # not `or`: --gesture "" is no gesture, not the default
-    if gesture not in GESTURES:
-        raise UsageError(f"unknown gesture {gesture!r}; known: {', '.join(sorted(GESTURES))}")
+    gesture = _gesture("open" if args.gesture is None else args.gesture)  # not `or`: "" is no gesture, not the default
     path = Path(args.export)
     if path.suffix.lower() not in (".glb", ".obj"):
         raise UsageError(f"--export must end in .glb or .obj, got {path.name!r}")
@@ -56,3 +56,12 @@ def _export(args, hand):
         raise UsageError(f"folder does not exist: {path.parent}")
     check_writable([path], args.force)
     export_mesh(path, GESTURES[gesture], hand=hand)
+
+
+def _gesture(name):
+    """``name`` if it is one of :data:`grefit.synth.GESTURES`, else a UsageError listing them."""
+    from ..synth import GESTURES
+
+    if name not in GESTURES:
+        raise UsageError(f"unknown gesture {name!r}; known: {', '.join(sorted(GESTURES))}")
+    return name

@@ -41,3 +41,10 @@ def test_hand_empty_gesture_is_refused_not_taken_for_the_default(capsys, tmp_pat
     assert main(["hand", "--export", str(tmp_path / "h.obj"), "--gesture", ""]) == 2
     assert "unknown gesture ''" in capsys.readouterr().err
     assert not (tmp_path / "h.obj").exists()
+
+
+def test_hand_unknown_gesture_is_refused_without_export_too(capsys):
+    # it was noted as ignored and the command returned 0: a misspelt name went unnoticed
+    assert main(["hand", "--gesture", "fsit"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown gesture 'fsit'" in err and len(err.strip().splitlines()) == 1
