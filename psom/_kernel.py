@@ -90,6 +90,20 @@ def _evaluate(s, m, counts, nodes, bw, Wt, L, DL, V, D, V2, D2, w_out, J_out):
             J_out[j, c] = D[j, c]
 
 
+@njit(cache=True, inline="always")
+def _damping_factor(accept, rho):
+    """_search.damping_factor for one query: accept bool, rho float -> 0.1, 1.0 or 10.0.
+
+    Written as its two ``>``/``>=`` tests so that a NaN ratio raises the damping
+    there and here alike (``rho < POOR_GAIN`` would leave it unchanged).
+    """
+    if accept and rho > GOOD_GAIN:
+        return 0.1
+    if accept and rho >= POOR_GAIN:
+        return 1.0
+    return 10.0
+
+
 @njit(cache=True, error_model="numpy")
 def _lm(s, xb, Pb, table, use_table, lo, hi, span, max_iter, tol, ftol, atol,
         m, counts, nodes, bw, Wt, L, DL, V, D, V2, D2):
@@ -206,12 +220,7 @@ def _lm(s, xb, Pb, table, use_table, lo, hi, span, max_iter, tol, ftol, atol,
                 for i in range(m):
                     J[i, c] = Jt[i, c]
             cost = c_try
-            if rho > GOOD_GAIN:
-                lam *= 0.1
-            elif rho < POOR_GAIN:
-                lam *= 10.0
-        else:
-            lam *= 10.0
+        lam *= _damping_factor(accept, rho)
         if t < steps_fixed:
             continue
         small = (c_old - c_try <= ftol * c_old) or (step <= tol) or (c_try <= atol)

@@ -196,13 +196,20 @@ def gain_ratio(actual, d, g, A):
     Parameters
     ----------
     actual : (B,) float
+        The cost's decrease ``C(s) - C(s - d)``.
     d : (m, B) float
+        The step taken, after clipping to the box.
     g : (m, B) float
+        ``J^T P r`` at ``s`` (zero on frozen coordinates).
     A : nested list, ``A[i][j]`` (B,) for j <= i
+        The lower triangle of ``J^T P J`` at ``s`` (a frozen coordinate's row
+        and column those of the identity).
 
     Returns
     -------
-    rho : (B,) float; +inf where the model predicts no decrease but the cost fell
+    rho : (B,) float
+        Where the model predicts no decrease (a clipped or a zero step): +inf
+        if the cost fell, else 0.
     """
     m = len(d)
     pred = 2.0 * (g * d).sum(0)
@@ -219,7 +226,20 @@ def damping_factor(accepted, rho):
     """Levenberg-Marquardt's damping update: /10 after a step the model predicted
     well, x10 after a rejected step or one that gained less than a quarter of
     the prediction, unchanged between (Fletcher's rule, with Marquardt's
-    factors)."""
+    factors).
+
+    Parameters
+    ----------
+    accepted : (B,) bool
+        Whether the step lowered the cost.
+    rho : (B,) float
+        :func:`gain_ratio`; NaN counts as poor.
+
+    Returns
+    -------
+    factor : (B,) float
+        0.1, 1 or 10, the damping's multiplier.
+    """
     return np.where(accepted & (rho > GOOD_GAIN), 0.1, np.where(accepted & (rho >= POOR_GAIN), 1.0, 10.0))
 
 

@@ -107,6 +107,19 @@ def test_targets_far_off_the_manifold_settle_on_the_least_squares_optimum(engine
     assert np.all(res.cost <= ref * (1 + 1e-6) + 1e-12)
 
 
+def test_the_kernels_damping_update_is_the_numpy_references_nan_and_thresholds_included():
+    """The kernel once kept the damping for an accepted step with a NaN gain ratio
+    (its ``rho < POOR_GAIN`` is False for NaN) where the numpy reference raised it."""
+    from psom._kernel import _damping_factor
+    from psom._search import damping_factor
+
+    for accepted in (True, False):
+        for rho in (np.nan, -np.inf, -1.0, 0.0, 0.2499, 0.25, 0.5, 0.75, 0.7501, 1.0, np.inf):
+            ref = damping_factor(np.array([accepted]), np.array([rho]))[0]
+            assert _damping_factor(accepted, rho) == ref, (accepted, rho)
+    assert damping_factor(np.array([True]), np.array([np.nan]))[0] == 10.0  # poor, not "unchanged"
+
+
 # -- construction --------------------------------------------------------------
 
 def test_complex_axes_are_a_type_error():
