@@ -727,14 +727,15 @@ class LocalPSOM(PSOM):
         # A search that ended with its window still moving (ping-pong between
         # two cells, or max_shifts spent) found s* outside the region its
         # window serves, so manifold(s*) -- the next window's -- is not what
-        # it fitted.  Search once more in that window, confined to its region:
-        # the returned x is then the window's, and cost describes it.
+        # it fitted.  Search once more in the next window and in the last, each
+        # confined to its region: the returned x is then its window's, and cost
+        # describes it.
         at = self._window_start(s.T)
         off = np.flatnonzero(np.any(at != used, axis=1))
         if off.size:
             p_off = (P[:, off] if table is None else np.repeat(table[-1][:, None], off.size, axis=1))
-            # both windows of the pair, each confined to its region: the better answer is kept (where a
-            # solution lies in the other window's region, the last window's confined search ends on the border)
+            # the better answer is kept: where a solution lies in the other window's region, the last
+            # window's confined search ends on its border
             best = None
             for wins in (used[off], at[off]):
                 rlo, rhi = self._window_region(wins)
