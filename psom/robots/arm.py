@@ -570,8 +570,7 @@ def track_dls(path, goal=None, home=None, damping=0.01, gain=0.3, max_iter=100, 
     (rad) defaults to the current :data:`HOME`.
     """
     path = _path(path)
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")  # 0 was an UnboundLocalError
+    max_iter = integer(max_iter, "max_iter", 1)  # 0 was an UnboundLocalError; 5.0 a TypeError as psom's counts
     for name, v in (("damping", damping), ("gain", gain), ("tol", tol)):
         if not (np.isfinite(real_number(v, name)) and v >= 0):
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")

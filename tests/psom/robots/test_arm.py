@@ -326,6 +326,8 @@ def test_baseline_and_report_arguments_are_checked():
     path = arm.elliptical_path(3)
     with pytest.raises(ValueError, match="max_iter"):     # an UnboundLocalError
         arm.track_dls(path, max_iter=0)
+    with pytest.raises(TypeError, match="max_iter"):      # a count, as everywhere in psom
+        arm.track_dls(path, max_iter=5.0)
     with pytest.raises(ValueError, match="damping"):
         arm.track_dls(path, damping=np.nan)
     with pytest.raises(ValueError, match="home"):         # a numpy broadcast error
