@@ -361,10 +361,16 @@ class HandModel:
         for j, name in enumerate(JOINT_NAMES):
             if name in mapping:
                 v = mapping[name]
-                # numpy scalars count (np.float32 and np.int64 are no Python float or int)
-                if not is_real(v) or not np.isfinite(v):
-                    raise ValueError(f"{name} must be a finite number of degrees, got {v!r}")
-                out[j] = float(v)
+                # numpy scalars count (np.float32 and np.int64 are no Python float or int); float() first:
+                # np.isfinite refuses a Python int past int64 with a TypeError, float() one past 1e308
+                try:
+                    f = float(v) if is_real(v) else np.nan
+                except OverflowError:
+                    f = np.inf
+                if not np.isfinite(f):
+                    shown = repr(v) if len(repr(v)) <= 40 else f"{repr(v)[:20]}... ({len(repr(v))} characters)"
+                    raise ValueError(f"{name} must be a finite number of degrees, got {shown}")
+                out[j] = f
         return out
 
     # -- forward kinematics ------------------------------------------------

@@ -73,6 +73,9 @@ def test_synth_postures_one_frame_each(tmp_path):
         ("[]", ["non-empty"]),
         # json keeps the last of two like-named keys: the first angle was dropped silently
         ('[{"index_pip_flex": 10, "index_pip_flex": 50}]', ["posture 0", "index_pip_flex", "more than once"]),
+        # whole numbers past int64 reach Python as ints that np.isfinite cannot take: a TypeError traceback
+        ('[{"index_pip_flex": 1' + "0" * 30 + '}]', ["posture 0", "index_pip_flex", "limits"]),
+        ('[{"index_pip_flex": 1' + "0" * 400 + '}]', ["posture 0", "index_pip_flex", "finite number"]),
     ],
 )
 def test_bad_postures_are_one_line_errors(tmp_path, capsys, content, words):
