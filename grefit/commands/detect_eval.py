@@ -40,7 +40,10 @@ def run(args):
     from ..detect.evaluate import evaluate
 
     detectors = [("cnn", _load(CNNDetector, args.cnn, "cnn")), ("llm-gabor", _load(LLMDetector, args.llm, "llm"))]
-    report = evaluate(detectors, n=args.n, seed=args.seed, progress=not args.quiet)
+    try:
+        report = evaluate(detectors, n=args.n, seed=args.seed, progress=not args.quiet)
+    except MemoryError as e:  # the held-out renders are allocated up front: an --n far too large (a typing slip)
+        raise UsageError(f"--n {args.n}: {e}") from None
     if args.json:
         print(json.dumps(report, indent=2))
         return 0

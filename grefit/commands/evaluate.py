@@ -117,7 +117,10 @@ def run(args):
         args.n = 1000 if args.n is None else args.n
         if args.n <= 0:
             raise UsageError(f"--n must be positive, got {args.n}")
-        angles = random_test_postures(args.n, args.seed, hand, mono=args.mono)
+        try:
+            angles = random_test_postures(args.n, args.seed, hand, mono=args.mono)
+        except (MemoryError, ValueError) as e:  # numpy: "Unable to allocate ..." / "array is too big" (a typing slip)
+            raise UsageError(f"--n {args.n}: too many postures to hold in memory ({e})") from None
     # notes only once every check passed: a user's mistake stays one line on stderr
     note_detector_size(rig, args.detector)
     note_detector_hand(hand, args.detector)

@@ -49,7 +49,11 @@ def heldout_set(n, seed=EVAL_SEED, trans_m=0.02, rot_deg=15.0, p_no_hand=0.05, p
     sampler = SceneSampler(trans_m=trans_m, rot_deg=rot_deg, p_no_hand=p_no_hand)
     rng = np.random.default_rng(seed)
     w, h = rig.image_size
-    images = np.zeros((n, h, w, 3), np.uint8)
+    try:
+        images = np.zeros((n, h, w, 3), np.uint8)
+    except (MemoryError, ValueError):  # numpy's "array is too big" is a ValueError: both are the size of n
+        raise MemoryError(f"{n} held-out frames of {w}x{h} need {n * h * w * 3 / 1e9:.3g} GB, "
+                          "more than memory holds") from None
     tips = np.zeros((n, 5, 2))
     visible = np.zeros((n, 5), bool)
     hand = np.zeros(n, bool)

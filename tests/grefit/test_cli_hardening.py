@@ -206,6 +206,16 @@ def test_detect_eval_weights_that_are_not_a_torch_file_are_a_one_line_error(tmp_
     assert "not a PyTorch weights file" in cap.err
 
 
+@pytest.mark.parametrize("command, n", [("evaluate", 10 ** 13), ("evaluate", 10 ** 18),
+                                        ("detect-eval", 10 ** 11), ("detect-eval", 10 ** 15)])
+def test_an_n_too_large_for_memory_is_a_one_line_error(capsys, command, n):
+    # a typing slip in --n: numpy's MemoryError ("Unable to allocate 146 TiB") or, past the largest array,
+    # its ValueError ("array is too big") was a traceback; these sizes exceed any address space
+    rc, cap = run([command, "--n", str(n), "--quiet"] + (["--detector", "oracle"] if command == "evaluate" else []),
+                  capsys)
+    assert rc == 2 and one_line_error(cap, command) and f"--n {n}" in cap.err and "memory" in cap.err, cap.err
+
+
 def test_detector_timing_leaves_the_warm_up_out():
     """With --n 1 the batch-1 time was one call, the third: torch was still specialising its graphs then."""
     from grefit.detect.common import Detections
