@@ -139,7 +139,7 @@ class LabelsDetector:
                                   if right else None)
             L = doc.get("hand_length_mm")
             self.hand_length_mm = None if L is None else float(L)
-        except (OSError, ValueError, KeyError, TypeError) as e:
+        except (OSError, ValueError, KeyError, TypeError, RecursionError) as e:  # Recursion: JSON nested too deep
             raise ValueError(f"{path}: not a grefit synth labels file ({type(e).__name__}: {e})") from None
         # -1 gave the first image the last frame's labels (numpy's negative index), 1.5 was cut to 1
         self.i = whole_number(start, "start")

@@ -516,7 +516,7 @@ class PalmPose:
         try:
             # -sig: an editor's byte-order mark
             d = json.loads(path.read_text(encoding="utf-8-sig"), object_pairs_hook=JsonObject)
-        except json.JSONDecodeError as e:
+        except (json.JSONDecodeError, RecursionError) as e:  # RecursionError: lists nested too deep for json
             raise ValueError(f"{path}: invalid JSON ({e})") from None
         if not isinstance(d, dict):
             raise ValueError(f"{path}: expected a JSON object with 'R' and 't'")

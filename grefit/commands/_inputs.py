@@ -201,7 +201,7 @@ def load_postures_json(path, hand=None):
         raise UsageError(f"postures file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise UsageError(f"cannot read postures file {path}: {e}") from None
-    except json.JSONDecodeError as e:
+    except (json.JSONDecodeError, RecursionError) as e:  # RecursionError: lists nested too deep for json
         raise UsageError(f"{path}: invalid JSON ({e})") from None
     if not isinstance(data, list) or not data:
         raise UsageError(f"{path}: expected a non-empty JSON list of posture objects")

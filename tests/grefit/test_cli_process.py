@@ -369,11 +369,13 @@ def test_a_run_resumed_with_other_labels_does_not_mix_them_in(clip, tmp_path, ca
     assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
 
 
-@pytest.mark.parametrize("case", ["missing", "junk", "short"])
+@pytest.mark.parametrize("case", ["missing", "junk", "short", "deep"])
 def test_a_bad_labels_file_is_refused_before_anything_is_written(clip, tmp_path, capsys, case):
     path = tmp_path / "labels.json"
     if case == "junk":
         path.write_text("not json")
+    elif case == "deep":  # lists nested past Python's recursion limit: json's RecursionError was a traceback
+        path.write_text("[" * 100000 + "]" * 100000)
     elif case == "short":
         path.write_text(json.dumps({"frames": json.loads((clip / "labels.json").read_text())["frames"][:N - 1]}))
     out = tmp_path / "o"

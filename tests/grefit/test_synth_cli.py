@@ -159,6 +159,19 @@ def test_synth_quiet_has_no_progress_bar(tmp_path, capsys):
     assert "synth:" not in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("option", ["--postures", "--palm"])
+@pytest.mark.parametrize("command", ["synth", "evaluate"])
+def test_json_nested_too_deep_is_a_one_line_error(tmp_path, capsys, command, option):
+    # lists nested past Python's recursion limit: json raises RecursionError, which was a traceback
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100000 + "]" * 100000)
+    args = [str(tmp_path / "o")] if command == "synth" else ["--detector", "oracle"]
+    assert main([command, *args, option, str(deep), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith(f"grefit {command}: error:") and "deep.json" in err, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_posture_and_palm_files_may_start_with_a_byte_order_mark(tmp_path):
     # Notepad's UTF-8 starts with a BOM: json refused it ("Unexpected UTF-8 BOM"), exit 2
     from grefit.rig import DEFAULT_PALM_POSE_PATH, PalmPose
