@@ -211,6 +211,20 @@ def load_postures_json(path, hand=None):
     return np.stack([posture_from_mapping(p, f"{path}: posture {i}", hand) for i, p in enumerate(data)])
 
 
+def note_radians(angles, path):
+    """A note on stderr where every angle of ``angles`` (N, 20) lies within ±π but not all are 0.
+
+    The files hold degrees; radians pass the limits check (they are small
+    degrees) and give a nearly open hand without a word, so a file that looks
+    like radians is named, and used as given.  (The commands call it once
+    their checks passed: a user's mistake stays one line on stderr.)
+    """
+    peak = float(np.max(np.abs(angles)))
+    if 0 < peak <= np.pi:
+        print(f"note: {path}: every angle lies within ±{np.pi:.4g} (largest {peak:g}): the angles are read as "
+              "degrees; if they are radians, multiply by 180/pi", file=sys.stderr)
+
+
 def load_angles_csv(path, hand=None):
     """Frames and (N, 20) degrees from a CSV with a ``frame`` column and the 20 joint columns.
 
@@ -263,6 +277,7 @@ def load_angles_csv(path, hand=None):
         raise UsageError(f"{path}: frame {int(repeated[0])} appears more than once")
     if unknown:  # every joint is there: other columns (a time, a label) are left alone; noted once the rows passed
         print(f"note: {path}: ignoring column(s) {', '.join(unknown)}", file=sys.stderr)
+    note_radians(angles, path)
     return frames, angles[order]
 
 

@@ -103,7 +103,7 @@ def run(args):
 
     from ..evaluation import evaluate_postures, random_test_postures
     from ..render import RenderError, RenderStyle
-    from ._inputs import check_mode_options, check_stereo_rig, load_palm_pose, load_postures_json, load_rig, note_detector_hand, note_detector_size
+    from ._inputs import check_mode_options, check_stereo_rig, load_palm_pose, load_postures_json, load_rig, note_detector_hand, note_detector_size, note_radians
 
     check_seed(args.seed)
     hand = hand_from_args(args)
@@ -128,6 +128,7 @@ def run(args):
         print(f"grefit evaluate: note: --n {args.n} is ignored: every posture of {args.postures} is evaluated",
               file=sys.stderr)
     if args.postures:
+        note_radians(np.asarray(angles), args.postures)
         _note_uncoupled(np.asarray(angles), hand, args.mono, args.postures)
     style = RenderStyle(background=args.background, seed=args.seed)
     try:

@@ -68,7 +68,7 @@ def run(args):
     from ..rig import atomic_write
     from ..synth import label_to_json, render_stereo
     from ..video import VideoSink
-    from ._inputs import check_writable, load_palm_pose, load_rig, make_out_dir
+    from ._inputs import check_writable, load_palm_pose, load_rig, make_out_dir, note_radians
 
     check_seed(args.seed)
     hand = hand_from_args(args)
@@ -91,6 +91,8 @@ def run(args):
     except (RenderError, ValueError) as e:  # no EGL, or views larger than this OpenGL renders
         raise UsageError(str(e)) from None
     make_out_dir(out)  # after the renderer: a refused run leaves no folder behind
+    if args.postures:
+        note_radians(angles, args.postures)
     style = RenderStyle(background=args.background, noise_sigma=args.noise, blur_sigma=args.blur, seed=args.seed)
     rng = np.random.default_rng(args.seed + 1)
     labels = []

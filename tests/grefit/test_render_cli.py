@@ -106,3 +106,15 @@ def test_render_refuses_a_repeated_column(tmp_path, capsys, extra):
     assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
     assert f"column {extra.strip()} appears more than once" in capsys.readouterr().err
     assert not (tmp_path / "o.mp4").exists()
+
+
+def test_render_notes_angles_that_look_like_radians(tmp_path, capsys):
+    # the CSV holds degrees (process writes them): radians passed the limits and rendered a nearly open hand
+    a = np.radians(GESTURES["fist"])
+    write_csv(tmp_path / "a.csv", [[0, *a]])
+    out = tmp_path / "o.mp4"
+    assert main(["render", str(tmp_path / "a.csv"), "--rig", str(DEFAULT_RIG_PATH), "--out", str(out)]) == 0
+    assert "a.csv: every angle lies within" in capsys.readouterr().err and out.exists()
+    write_csv(tmp_path / "b.csv", [[0, *GESTURES["fist"]]])
+    assert main(["render", str(tmp_path / "b.csv"), "--rig", str(DEFAULT_RIG_PATH), "--out", str(tmp_path / "p.mp4")]) == 0
+    assert "radians" not in capsys.readouterr().err

@@ -184,3 +184,17 @@ def test_posture_and_palm_files_may_start_with_a_byte_order_mark(tmp_path):
     assert main(["synth", str(out), "--postures", str(p), "--palm", str(palm), "--quiet"]) == 0
     a = json.loads((out / "labels.json").read_text())["frames"][0]["angles_deg"]
     assert a[JOINT_NAMES.index("index_pip_flex")] == 45
+
+
+@pytest.mark.parametrize("command", ["synth", "evaluate"])
+def test_postures_that_look_like_radians_are_noted(tmp_path, capsys, command):
+    # the files hold degrees: radians (a fist's flexions 1.2-1.6) passed the limits and gave a nearly open hand
+    # without a word; the note names the file, the angles are used as given
+    rad = {"name": "fist in radians", "index_mcp_flex": 1.57, "index_pip_flex": 1.6, "index_dip_flex": 1.07}
+    for i, (posture, noted) in enumerate([(rad, True), ({**rad, "index_mcp_flex": 60}, False)]):
+        p = tmp_path / f"p{i}.json"
+        p.write_text(json.dumps([posture]))
+        args = [str(tmp_path / f"o{i}")] if command == "synth" else ["--detector", "oracle", "--json"]
+        assert main([command, *args, "--postures", str(p), "--quiet"]) == 0
+        err = capsys.readouterr().err
+        assert (f"{p}: every angle lies within" in err and "radians" in err) == noted, err
