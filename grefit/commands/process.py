@@ -172,15 +172,20 @@ class Checkpoint:
         self.key = key
 
     def matches(self):
+        return not self.differences()
+
+    def differences(self):
+        """The key's entries in which the stored run differs from this one (["key.json"] if unreadable)."""
         try:
             stored = json.loads((self.dir / "key.json").read_text())
         except (OSError, ValueError):
-            return False
-        if isinstance(stored, dict):  # a run checkpointed before --hand-length existed used the default hand
-            stored.setdefault("hand_length_mm", DEFAULT_HAND_LENGTH_MM)
-            if stored.get("detector") != "labels":  # before the labels file was keyed: no labels, nothing to key
-                stored.setdefault("labels", None)
-        return stored == self.key
+            return ["key.json"]
+        if not isinstance(stored, dict):
+            return ["key.json"]
+        stored.setdefault("hand_length_mm", DEFAULT_HAND_LENGTH_MM)  # checkpointed before --hand-length existed
+        if stored.get("detector") != "labels":  # before the labels file was keyed: no labels, nothing to key
+            stored.setdefault("labels", None)
+        return [k for k in sorted(set(stored) | set(self.key)) if stored.get(k) != self.key.get(k)]
 
     def exists(self):
         return self.dir.exists()
@@ -380,9 +385,11 @@ def run(args):
                     right_check=not args.no_right_check, stereo_mode=args.stereo)
     make_out_dir(out)
     ckpt = Checkpoint(out, key)
-    if ckpt.exists() and not ckpt.matches():
+    differ = ckpt.differences() if ckpt.exists() else []
+    if differ:
         if not args.force:
-            raise UsageError(f"{ckpt.dir} holds an interrupted run of other inputs or options (use --force to discard it)")
+            raise UsageError(f"{ckpt.dir} holds an interrupted run of other inputs or options (differing: "
+                             f"{', '.join(differ)}; use --force to discard it)")
         ckpt.discard()
     resumed, state, times = ckpt.load() if ckpt.exists() else (None, None, {})
     ckpt.start()

@@ -190,7 +190,7 @@ def test_partial_of_other_inputs_needs_force(clip, tmp_path, use_labels, capsys)
     (out / ".partial").mkdir(parents=True)
     (out / ".partial" / "key.json").write_text('{"format": "other"}')
     rc, cap = run(process_args(clip, out), capsys)
-    assert rc == 2 and "interrupted run" in cap.err
+    assert rc == 2 and "interrupted run" in cap.err and "format" in cap.err and len(cap.err.strip().splitlines()) == 1
     assert run(process_args(clip, out, "--force"), capsys)[0] == 0
 
 
@@ -365,6 +365,9 @@ def test_a_run_resumed_with_other_labels_does_not_mix_them_in(clip, tmp_path, ca
     monkeypatch.setattr(pipeline_mod.LabelsDetector, "detect", detect)
     rc, cap = run(process_args(clip, out, "--batch", "4", "--labels", str(other)), capsys)
     assert rc == 2 and "interrupted run of other inputs" in cap.err and not (out / "angles.csv").exists()
+    assert "differing: labels;" in cap.err  # the message names what differs (it named nothing)
+    rc, cap = run(process_args(clip, out, "--batch", "8", "--labels", str(other)), capsys)
+    assert rc == 2 and "differing: batch, labels;" in cap.err
     assert run(process_args(clip, out, "--batch", "4", "--labels", str(other), "--force"), capsys)[0] == 0
     assert (out / "angles.csv").read_text() == (ref / "angles.csv").read_text()
 
