@@ -201,11 +201,12 @@ def _lm(s, xb, Pb, table, use_table, lo, hi, span, max_iter, tol, ftol, atol,
         # the gain ratio, as in _search.gain_ratio
         pred = 0.0
         for i in range(m):
-            di = s[i] - s_try[i]
+            y[i] = s[i] - s_try[i]  # y is free again after the solve: the step taken
+        for i in range(m):
             ad = 0.0
             for j in range(m):
-                ad += A[i, j] * (s[j] - s_try[j])
-            pred += di * (2.0 * g[i] - ad)
+                ad += A[i, j] * y[j]
+            pred += y[i] * (2.0 * g[i] - ad)
         if pred > 0:
             rho = (cost - c_try) / pred
         else:
