@@ -102,7 +102,10 @@ def random_postures(n, rng, coupled=True, hand=None):
     hand = hand or _HAND
     n, rng = _count(n, "n"), generator(rng)
     lo, hi = hand.limits_deg[:, 0], hand.limits_deg[:, 1]
-    a = rng.uniform(lo, hi, size=(n, N_JOINTS))
+    try:
+        a = rng.uniform(lo, hi, size=(n, N_JOINTS))
+    except (MemoryError, ValueError):  # numpy's "array is too big" is a ValueError: both are the size of n
+        raise MemoryError(f"{n} postures need {n * N_JOINTS * 8 / 1e9:.3g} GB, more than memory holds") from None
     return hand.couple(a) if coupled else a
 
 

@@ -119,8 +119,8 @@ def run(args):
             raise UsageError(f"--n must be positive, got {args.n}")
         try:
             angles = random_test_postures(args.n, args.seed, hand, mono=args.mono)
-        except (MemoryError, ValueError) as e:  # numpy: "Unable to allocate ..." / "array is too big" (a typing slip)
-            raise UsageError(f"--n {args.n}: too many postures to hold in memory ({e})") from None
+        except MemoryError as e:  # the postures are drawn up front: an --n far too large (a typing slip)
+            raise UsageError(f"--n {args.n}: {e}") from None
     # notes only once every check passed: a user's mistake stays one line on stderr
     note_detector_size(rig, args.detector)
     note_detector_hand(hand, args.detector)
