@@ -734,22 +734,19 @@ class LocalPSOM(PSOM):
         off = np.flatnonzero(np.any(at != used, axis=1))
         if off.size:
             p_off = (P[:, off] if table is None else np.repeat(table[-1][:, None], off.size, axis=1))
-            # the better answer is kept: where a solution lies in the other window's region, the last
-            # window's confined search ends on its border
-            best = None
-            for wins in (used[off], at[off]):
+
+            def confined(wins):
                 rlo, rhi = self._window_region(wins)
                 blo, bhi = np.maximum(rlo.T, lo[:, None]), np.minimum(rhi.T, hi[:, None])
-                st, c, cv, nit = levenberg_marquardt(self._window_evaluator(wins, cols), x[:, off], p_off, None,
-                                                     np.clip(s[:, off], blo, bhi), blo, bhi, max_iter, tol, atol[off],
-                                                     ftol)
-                n_iter[off] += nit
-                if best is None:
-                    best = [st, c, cv]
-                else:
-                    better = c < best[1]
-                    best = [np.where(better, st, best[0]), np.where(better, c, best[1]), np.where(better, cv, best[2])]
-            s[:, off], cost[off], conv[off] = best
+                return levenberg_marquardt(self._window_evaluator(wins, cols), x[:, off], p_off, None,
+                                           np.clip(s[:, off], blo, bhi), blo, bhi, max_iter, tol, atol[off], ftol)
+
+            # the better answer is kept (the last window's on a tie): where a solution lies in the other
+            # window's region, the last window's confined search ends on its border
+            (s1, c1, v1, n1), (s2, c2, v2, n2) = confined(used[off]), confined(at[off])
+            better = c2 < c1
+            s[:, off], cost[off], conv[off] = np.where(better, s2, s1), np.where(better, c2, c1), np.where(better, v2, v1)
+            n_iter[off] += n1 + n2
         # every s* now lies in the region of the window its cost was taken on: cost describes manifold(s*)
         return s, cost, conv, n_iter
 
