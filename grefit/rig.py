@@ -363,11 +363,15 @@ class StereoRig:
         ------
         FileNotFoundError
             The file does not exist.
+        IsADirectoryError
+            ``path`` is a folder.
         ValueError
             The file is not FileStorage, or lacks / has bad ``K1 D1 K2 D2 R T``
             or image size (the message names the field).
         """
         path = Path(path)
+        if path.is_dir():  # "not found" misled where a folder (e.g. synth's OUT_DIR) was given for its rig.yaml
+            raise IsADirectoryError(f"rig file is a directory: {path} (give the YAML file inside it)")
         if not path.is_file():
             raise FileNotFoundError(f"rig file not found: {path}")
         try:

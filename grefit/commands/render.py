@@ -26,6 +26,7 @@ def add_arguments(p):
     p.add_argument("--fps", type=float, default=30.0, metavar="F", help="frame rate (default 30)")
     add_hand_length_argument(p, "the hand drawn")
     p.add_argument("--palm", metavar="PALM.json", help="palm pose hand -> left camera (default data/palm_pose.json)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
 
 
@@ -64,7 +65,8 @@ def run(args):
     n = len(angles)
     try:  # an odd image size is padded by a pixel (mp4v holds even sizes only); the sink drops a partial file
         with VideoSink(out, args.fps, rig.image_size, pad=True) as sink:
-            for i, a in enumerate(tqdm(angles, desc="render", unit="frame", mininterval=0.5)):
+            for i, a in enumerate(tqdm(angles, desc="render", unit="frame", mininterval=0.5,
+                                                 disable=getattr(args, "quiet", False))):
                 if args.view == "orbit":
                     img = renderer.render_camera(a, rig.K1, orbit_pose(palm, renderer.hand, i / n), rig.image_size,
                                                  D=rig.D1).rgb

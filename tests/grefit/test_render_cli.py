@@ -118,3 +118,11 @@ def test_render_notes_angles_that_look_like_radians(tmp_path, capsys):
     write_csv(tmp_path / "b.csv", [[0, *GESTURES["fist"]]])
     assert main(["render", str(tmp_path / "b.csv"), "--rig", str(DEFAULT_RIG_PATH), "--out", str(tmp_path / "p.mp4")]) == 0
     assert "radians" not in capsys.readouterr().err
+
+
+def test_render_quiet_has_no_progress_bar(tmp_path, capsys):
+    write_csv(tmp_path / "a.csv", [[0, *GESTURES["open"]], [1, *GESTURES["fist"]]])
+    assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "a.mp4")]) == 0
+    assert "render:" in capsys.readouterr().err  # the bar
+    assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "b.mp4"), "--quiet"]) == 0
+    assert "render:" not in capsys.readouterr().err

@@ -144,6 +144,8 @@ def test_missing_fields_are_named(tmp_path):
         StereoRig.load(tmp_path / "nosize.yaml")
     with pytest.raises(FileNotFoundError):
         StereoRig.load(tmp_path / "absent.yaml")
+    with pytest.raises(IsADirectoryError, match="is a directory"):  # synth's OUT_DIR given for its rig.yaml
+        StereoRig.load(tmp_path)
 
 
 def test_project_names_the_points_of_a_wrong_shape():
