@@ -34,7 +34,10 @@ class CompletionResult:
         ``E(s*) = sum_k p_k (x_k - w_k(s*))^2`` under the final weights.
     converged : () or (B,) bool
         The iteration met its tolerance (a local minimum was reached) before
-        ``max_iter``.
+        ``max_iter``.  Far off the manifold on axes of very different spans
+        (radians beside millimetres) a heavily damped step can meet the gain
+        tolerance short of the minimum: there it means "stopped" (README,
+        psom section, "Units of the axes").
     outside : () or (B,) bool
         ``s*`` left the node range on some axis (extrapolation: be suspicious),
         or, with a search box no wider than the node range (``margin=0``),
