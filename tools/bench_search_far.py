@@ -17,7 +17,8 @@ The figures of the psom section's paragraphs "Targets off the manifold" and
   least_squares from psom's answer and from three random starts.
 
 "Above least_squares" counts the targets whose psom cost exceeds the
-reference's by more than 1e-6 of it (as tests/psom/test_hardening.py asks);
+reference's by more than 1e-6 of it (as tests/psom/test_hardening.py asks),
+"of them conv." those of them that psom flagged converged;
 "worst excess" is the largest excess as a fraction of the input components'
 spread.
 """
@@ -80,6 +81,7 @@ def compare(net, X, p, rng, n_random_starts):
     spread = float(p @ net.weights.reshape(-1, net.d).var(0))
     above = res.cost > ref * (1 + 1e-6) + 1e-12 * spread
     return {"targets": len(X), "converged": float(res.converged.mean()), "above_least_squares": int(above.sum()),
+            "converged_above_least_squares": int((res.converged & above).sum()),
             "worst_excess": float(((res.cost - ref) / spread).max()), "mean_iterations": float(res.n_iter.mean())}
 
 
@@ -124,12 +126,15 @@ def main(argv=None):
     r = out["pan_tilt_ray"]
     print(f"pan-tilt ray (2, 0, 0): pan {r['pan']:.2e}, tilt {r['tilt']:.2e}, cost {r['cost']:.6f}, "
           f"converged {r['converged']}, {r['iterations']} iterations")
-    print(f"{'case':<14} {'targets':>7} {'converged':>9} {'above ls':>8} {'worst excess':>12} {'iterations':>10}")
+    print(f"{'case':<14} {'targets':>7} {'converged':>9} {'above ls':>8} {'of them conv.':>13} {'worst excess':>12} "
+          f"{'iterations':>10}")
     for key in ("pan_tilt", "two_link", "scara_d3_m", "scara_d3_mm"):
         c = out[key]
         above = c.get("above_least_squares", "-")
+        conv_above = c.get("converged_above_least_squares", "-")
         worst = f"{c['worst_excess']:.2e}" if "worst_excess" in c else "-"
-        print(f"{key:<14} {c['targets']:>7} {100 * c['converged']:>8.2f}% {above:>8} {worst:>12} {c['mean_iterations']:>10.1f}")
+        print(f"{key:<14} {c['targets']:>7} {100 * c['converged']:>8.2f}% {above:>8} {conv_above:>13} {worst:>12} "
+              f"{c['mean_iterations']:>10.1f}")
     return 0
 
 
