@@ -25,7 +25,16 @@ class SOM:
     possible (grid axes of different lengths, data of similar spread along
     its leading axes) every distinct pairing is trained and the one with the
     smallest quantisation error kept, since a map started across the data's
-    shape stays twisted.
+    shape stays twisted.  Where the data spread alike along several axes
+    (a cube of samples) their principal axes are an arbitrary frame, and a
+    map started in it can stay twisted too: ``n_rotations`` more starts, the
+    PCA frame turned by fixed random rotations, are trained as well.  Shuffled
+    samples of a 4×4×4 cube came out in order 13 times in 20 with the
+    pairings alone and 60 epochs, 60 in 60 with 4 rotations and 200 epochs;
+    of a 4×4×4 box with spans (0.6, 1.5, 1.5) 8 in 20 before, 58 in 60 now.
+    The batch rule can still fold a map that started right (the broad first
+    neighbourhood shrinks it to a point and it must unfold again): no start
+    guarantees the order, so check it where it matters.
 
     Parameters
     ----------
@@ -37,6 +46,9 @@ class SOM:
         ``sigma`` defaults to half the largest grid size.
     init : {"pca", "random"}
     random_state : int, numpy Generator or None
+    n_rotations : int, >= 0
+        Extra PCA starts in a rotated frame (``init="pca"`` with two or more
+        grid axes); each costs one more training.
 
     Attributes
     ----------
@@ -44,13 +56,15 @@ class SOM:
     quantization_error_ : float, mean distance of the samples to their node
     """
 
-    def __init__(self, shape, n_epochs=60, sigma=None, sigma_end=0.3, init="pca", random_state=None):
+    def __init__(self, shape, n_epochs=200, sigma=None, sigma_end=0.3, init="pca", random_state=None,
+                 n_rotations=4):
         self.shape = shape
         self.n_epochs = n_epochs
         self.sigma = sigma
         self.sigma_end = sigma_end
         self.init = init
         self.random_state = random_state
+        self.n_rotations = n_rotations
 
     def fit(self, X):
         """Fit the map to samples ``X``.
@@ -69,6 +83,9 @@ class SOM:
             raise ValueError(f"init must be 'pca' or 'random', got {self.init!r}")
         if isinstance(self.n_epochs, bool) or not isinstance(self.n_epochs, (int, np.integer)) or self.n_epochs < 1:
             raise ValueError(f"n_epochs must be a positive integer, got {self.n_epochs!r}")
+        r = self.n_rotations
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
+            raise ValueError(f"n_rotations must be a non-negative integer, got {r!r}")
         grid = np.stack(np.unravel_index(np.arange(int(np.prod(shape))), shape), axis=-1).astype(float)
         d2_grid = ((grid[:, None, :] - grid[None, :, :]) ** 2).sum(-1)
         for name in ("sigma", "sigma_end"):
@@ -109,7 +126,8 @@ class SOM:
         return W
 
     def _initials(self, X, shape, grid):
-        """The starting node vectors: one random draw, or every distinct PCA pairing of grid and data axes."""
+        """The starting node vectors: one random draw, or every distinct PCA pairing of grid and data axes,
+        in the principal frame and in ``n_rotations`` turned ones."""
         n_nodes = grid.shape[0]
         if self.init == "random":
             rng = np.random.default_rng(self.random_state)
@@ -119,19 +137,30 @@ class SOM:
         U, S, Vt = np.linalg.svd(X - mean, full_matrices=False)
         std = S / np.sqrt(max(X.shape[0] - 1, 1))
         axes = [i for i in np.argsort([-n for n in shape], kind="stable") if shape[i] >= 2][:Vt.shape[0]]
-        starts, seen = [], set()
-        # the longest grid axis along the first principal axis first, then the other pairings
-        for order in itertools.permutations(axes):
-            sizes = tuple(shape[i] for i in order)
-            if sizes in seen:  # swapping two grid axes of one length gives the same map
-                continue
-            seen.add(sizes)
-            W = np.tile(mean, (n_nodes, 1))
-            for rank, i in enumerate(order):
-                coord = equidistant_nodes(shape[i], -1.0, 1.0)[grid[:, i].astype(int)]
-                W += coord[:, None] * 1.7 * std[rank] * Vt[rank][None, :]
-            starts.append(W)
-        return starts or [np.tile(mean, (n_nodes, 1))]
+        k = len(axes)
+        if k == 0:  # every grid axis a single node: the map is the mean
+            return [np.tile(mean, (n_nodes, 1))]
+        # the PCA frame itself, then turned by fixed rotations (deterministic, whatever random_state says)
+        frames = [np.eye(k)]
+        if k >= 2:
+            turn = np.random.default_rng(0)
+            for _ in range(int(self.n_rotations)):
+                q, r = np.linalg.qr(turn.normal(size=(k, k)))
+                frames.append(q * np.sign(np.diag(r)))
+        spread = 1.7 * std[:k, None] * Vt[:k]  # (k, d): the grid's half-extent along each principal axis
+        starts = []
+        for frame in frames:
+            seen = set()
+            # the longest grid axis along the first principal axis first, then the other pairings
+            for order in itertools.permutations(axes):
+                sizes = tuple(shape[i] for i in order)
+                if sizes in seen:  # swapping two grid axes of one length gives the same map
+                    continue
+                seen.add(sizes)
+                coord = np.stack([equidistant_nodes(shape[i], -1.0, 1.0)[grid[:, i].astype(int)] for i in order],
+                                 axis=1)  # (nodes, k)
+                starts.append(mean + (coord @ frame.T) @ spread)
+        return starts
 
     @staticmethod
     def _bmu(X, W):

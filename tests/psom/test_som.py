@@ -49,6 +49,18 @@ def test_som_pca_start_fits_a_rectangular_grid_whatever_its_spread(span):
     assert som.quantization_error_ < 1e-2
 
 
+def test_som_orders_shuffled_cubes_whose_principal_axes_are_arbitrary():
+    # equal spreads along the three axes leave the PCA frame arbitrary; with the pairings alone
+    # (and 60 epochs) 7 of 20 shuffles of this 4x4x4 cube came out twisted
+    pts = psom.grid_points([np.linspace(0, 1, 4)] * 3).reshape(-1, 3)
+    for seed in range(8):
+        perm = np.random.default_rng(seed).permutation(len(pts))
+        ordered = psom.SOM((4, 4, 4)).fit(pts[perm]).order(pts[perm])
+        for axis in range(3):  # every grid edge of the ordered samples joins two true neighbours
+            np.testing.assert_allclose(np.linalg.norm(np.diff(ordered, axis=axis), axis=-1), 1 / 3,
+                                       err_msg=f"seed {seed}, axis {axis}")
+
+
 def test_som_then_psom_refines_with_the_online_rule():
     shape = (4, 4)
     pts = psom.grid_points([np.linspace(0, 1, 4)] * 2).reshape(-1, 2)
@@ -64,6 +76,9 @@ def test_som_then_psom_refines_with_the_online_rule():
 
 
 def test_som_validation():
+    for bad in (-1, 1.5, True, "4"):
+        with pytest.raises(ValueError, match="n_rotations"):
+            psom.SOM((3, 3), n_rotations=bad).fit(np.random.default_rng(0).normal(size=(9, 2)))
     with pytest.raises(ValueError, match="X"):
         psom.SOM((3, 3)).fit(np.zeros(5))
     with pytest.raises(ValueError, match="shape"):
