@@ -66,7 +66,10 @@ def atomic_path(path):
     """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=os.path.splitext(path)[1], dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=os.path.splitext(path)[1], dir=folder)
+    except OSError as e:  # its message named the hidden temporary name, not the caller's path
+        raise type(e)(e.errno, f"cannot write {path!r}: {e.strerror}") from None
     os.close(fd)
     try:
         yield tmp
@@ -133,7 +136,10 @@ def _path(path):
 def _text(a):
     """The string held by a 0-d array, or None."""
     a = np.asarray(a) if a is not None else None
-    return str(a) if a is not None and a.ndim == 0 and a.dtype.kind in "US" else None
+    if a is None or a.ndim != 0 or a.dtype.kind not in "US":
+        return None
+    # bytes (a file written with np.bytes_) read as "b'PSOM'" in the unknown-kind message
+    return a.item().decode("utf-8", "replace") if a.dtype.kind == "S" else str(a)
 
 
 def _scalar(data, key, path, kind=float):

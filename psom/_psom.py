@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._basis import _lagrange_basis, barycentric_weights, contract_grid, lagrange_columns, tensor_basis
+from ._basis import _lagrange_basis, _tensor_basis, barycentric_weights, contract_grid, lagrange_columns
 from ._checks import integer, real_array, real_number
 from ._nodes import grid_points, validate_axes
 from ._search import CompletionResult, Schedule, levenberg_marquardt
@@ -51,6 +51,14 @@ class PSOM:
         self._axes = tuple(_read_only(a) for a in validate_axes(axes))
         self._weights = _read_only(_validate_weights(weights, self._axes))
         self.margin = margin
+        self._prepare()
+
+    def __setstate__(self, state):
+        # pickle and deepcopy hand back writeable copies, and views (the flat weights) as separate arrays:
+        # lock the copies again and derive the rest anew, or an in-place edit would desynchronise them
+        self.__dict__.update(state)
+        self._axes = tuple(_read_only(a) for a in self._axes)
+        self._weights = _read_only(self._weights)
         self._prepare()
 
     # The network's state is derived from axes and weights: edited in place
@@ -179,7 +187,7 @@ class PSOM:
         per_axis = [_lagrange_basis(self.axes[i], s[:, i], self._bw[i], derivative=derivative) for i in range(self.m)]
         if not derivative:
             per_axis = [(l, None) for l in per_axis]
-        return tensor_basis(per_axis, derivative=derivative)
+        return _tensor_basis(per_axis, derivative=derivative)
 
     # -- associative completion ------------------------------------------
 
@@ -289,7 +297,10 @@ class PSOM:
         """The search engine, one of :attr:`engines`.
 
         "numba": the compiled, parallel search (:mod:`psom._kernel`); "numpy":
-        the vectorised reference implementation.  Both give the same results.
+        the vectorised reference implementation.  Both give the same results,
+        up to rounding; where several positions fit a query equally well (a
+        component that no weighted input depends on) rounding decides the
+        restart that wins, and the two may return different ``s`` of one cost.
         Setting another name is a ValueError (it used to run the numpy search
         silently, and "numba" on a LocalPSOM searched the whole grid).
         """
@@ -695,7 +706,7 @@ class LocalPSOM(PSOM):
             per_axis = [(l, None) for l in per_axis]
         W = self._W if cols is None else self._columns(cols)[1]
         Wl = W[(start @ self._strides)[:, None] + self._win_offsets[None, :]]  # (b, k^m, d)
-        return tensor_basis(per_axis, derivative), Wl
+        return _tensor_basis(per_axis, derivative), Wl
 
     def _search(self, cols, x, P, table, start, lo, hi, max_iter, tol, ftol, atol):
         B = x.shape[1]

@@ -246,6 +246,9 @@ def test_load_and_save_bad_paths(tmp_path, net):
         net.save(tmp_path / "dir.npz")
     with pytest.raises(TypeError, match="net must be a PSOM"):
         psom.save("not a network", tmp_path / "x.npz")
+    # a folder that takes no files: the error names the caller's path, not the hidden temporary beside it
+    with pytest.raises(OSError, match=r"cannot write '/proc/net\.npz'"):
+        net.save("/proc/net.npz")
 
 
 def test_load_refuses_corrupt_and_foreign_files_with_value_error(tmp_path, net):
@@ -423,3 +426,26 @@ def test_a_query_whose_cost_overflows_keeps_s_in_the_box_and_is_flagged(engine):
     assert np.all((res.s >= lo) & (res.s <= hi))
     assert np.isinf(res.cost[0]) and not res.converged[0] and res.outside[0]
     assert res.converged[1] and not res.outside[1] and res.x[1, 0] * res.x[1, 1] == pytest.approx(2.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("kind", ["PSOM", "LocalPSOM"])
+def test_pickled_and_deep_copied_networks_stay_locked_and_answer_alike(kind):
+    # pickle and deepcopy handed back writeable weights whose in-place edit the manifold never saw
+    import copy
+    import pickle
+
+    net = getattr(psom, kind)([np.linspace(0, 1, 4)] * 2, _map(psom.grid_points([np.linspace(0, 1, 4)] * 2)
+                                                              .reshape(-1, 2)).reshape(4, 4, -1))
+    s = np.array([[0.3, 0.6], [0.9, 0.1]])
+    for twin in (pickle.loads(pickle.dumps(net)), copy.deepcopy(net)):
+        assert type(twin) is type(net)
+        with pytest.raises(ValueError, match="read-only"):
+            twin.weights[0, 0, 2] = 5.0
+        with pytest.raises(ValueError, match="read-only"):
+            twin.axes[1][0] = -1.0
+        np.testing.assert_array_equal(twin.manifold(s), net.manifold(s))
+        q = np.c_[net.manifold(s)[:, :2], np.full((2, net.d - 2), np.nan)]
+        p = [1, 1] + [0] * (net.d - 2)
+        np.testing.assert_array_equal(twin.complete(q, p).x, net.complete(q, p).x)
+        twin.weights = twin.weights * 2  # the twin re-derives itself, the original is untouched
+        np.testing.assert_allclose(twin.manifold(s), 2 * net.manifold(s))
