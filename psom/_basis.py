@@ -114,6 +114,11 @@ def lagrange_basis(nodes, s, weights=None, derivative=True):
     s = np.atleast_1d(real_array(s, "s"))
     if s.ndim != 1:
         raise ValueError(f"s must be a scalar or have shape (B,), got {s.shape}")
+    # NaN passed through as a NaN basis (manifold() refuses it): the same answer here
+    if not np.all(np.isfinite(s)):
+        raise ValueError("s holds NaN or inf")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("nodes holds NaN or inf")
     if x.ndim not in (1, 2) or x.shape[-1] < 1 or (x.ndim == 2 and x.shape[0] != s.size):
         raise ValueError(f"nodes must have shape (n,) or ({s.size}, n) for s of shape {s.shape}, got {x.shape}")
     w = barycentric_weights(x) if weights is None else real_array(weights, "weights")
@@ -180,6 +185,35 @@ def tensor_basis(per_axis, derivative=True):
     H : (B, N) float, ``N = prod n_i`` in C order of the node grid
     dH : (B, m, N) float, ``dH[:, i] = dH/ds_i``; only with ``derivative``
     """
+    try:
+        items = list(per_axis)
+    except TypeError:
+        raise TypeError(f"per_axis must be a sequence of (l, dl) pairs, got {type(per_axis).__name__}") from None
+    if not items:
+        raise ValueError("per_axis must hold at least one axis' (l, dl) pair")
+    pairs, B = [], None
+    for i, item in enumerate(items):
+        # lagrange_basis(..., derivative=False) returns l alone, an array: indexing it gave an IndexError
+        if isinstance(item, np.ndarray) or not isinstance(item, (tuple, list)) or len(item) != 2:
+            raise ValueError(f"per_axis[{i}] must be a pair (l, dl) as lagrange_basis returns it "
+                             f"(with derivative=False: (l, None)), got {type(item).__name__}")
+        l = real_array(item[0], f"per_axis[{i}][0]")
+        if l.ndim != 2 or (B is not None and l.shape[0] != B):
+            raise ValueError(f"per_axis[{i}][0] must have shape ({'B' if B is None else B}, n_{i}), got {l.shape}")
+        B = l.shape[0]
+        dl = None
+        if derivative:
+            if item[1] is None:
+                raise ValueError(f"per_axis[{i}][1] is None: derivative=True needs each axis' dl")
+            dl = real_array(item[1], f"per_axis[{i}][1]")
+            if dl.shape != l.shape:
+                raise ValueError(f"per_axis[{i}][1] must have the shape of per_axis[{i}][0] {l.shape}, got {dl.shape}")
+        pairs.append((l, dl))
+    return _tensor_basis(pairs, derivative)
+
+
+def _tensor_basis(per_axis, derivative=True):
+    """:func:`tensor_basis` on checked input (the networks' own calls)."""
     m = len(per_axis)
     B = per_axis[0][0].shape[0]
 

@@ -83,3 +83,24 @@ def test_tensor_basis_is_the_product_of_1d_bases_per_axis():
     H, dH = tensor_basis([lagrange_basis(a, s[:, i]) for i, a in enumerate(axes)])
     np.testing.assert_allclose(H.sum(axis=1), 1.0, atol=1e-12)
     assert dH.shape == (20, 3, 60)
+
+
+def test_public_basis_functions_check_their_input():
+    # lagrange_basis(..., derivative=False) returns l alone: tensor_basis gave an IndexError on it,
+    # mismatched batches a numpy broadcast error, and lagrange_basis a NaN basis for a NaN position
+    a = np.linspace(0, 1, 3)
+    s = np.array([0.2, 0.7])
+    H = tensor_basis([(lagrange_basis(a, s, derivative=False), None)] * 2, derivative=False)
+    np.testing.assert_allclose(H.sum(axis=1), 1.0)
+    with pytest.raises(ValueError, match=r"per_axis\[0\] must be a pair"):
+        tensor_basis([lagrange_basis(a, s, derivative=False)], derivative=False)
+    with pytest.raises(ValueError, match=r"per_axis\[1\]\[0\] must have shape \(2, n_1\)"):
+        tensor_basis([lagrange_basis(a, s), lagrange_basis(a, s[:1])])
+    with pytest.raises(ValueError, match=r"per_axis\[0\]\[1\] is None"):
+        tensor_basis([(np.ones((2, 3)), None)])
+    with pytest.raises(ValueError, match="per_axis must hold"):
+        tensor_basis([])
+    with pytest.raises(ValueError, match="s holds NaN"):
+        lagrange_basis(a, [0.5, np.nan])
+    with pytest.raises(ValueError, match="nodes holds NaN"):
+        lagrange_basis([0.0, np.nan, 1.0], 0.5)
