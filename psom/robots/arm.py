@@ -453,6 +453,10 @@ def goal_residual(theta, goal):
     return (embed(theta)[..., goal.component] - goal.target) * goal.scale
 
 
+#: path points whose self-motion samples are held at once (:func:`goal_optimum`, :func:`experiment`)
+OPTIMUM_CHUNK = 256
+
+
 def goal_optimum(path, goal, n=3601, solutions=None):
     """Per path point the smallest ``|residual|`` any exact joint solution attains (goal's unit).
 
@@ -460,7 +464,11 @@ def goal_optimum(path, goal, n=3601, solutions=None):
     passed as ``solutions``): what the kinematics and the joint limits allow.
     NaN where a point is unreachable.
     """
-    T = self_motion(path, n) if solutions is None else solutions
+    if solutions is None:  # in chunks: the samples of one point take 2 n x 4 floats (230 kB by default)
+        path = np.atleast_2d(np.asarray(path, dtype=float))
+        return np.concatenate([goal_optimum(path[i:i + OPTIMUM_CHUNK], goal, n, self_motion(path[i:i + OPTIMUM_CHUNK], n))
+                               for i in range(0, len(path), OPTIMUM_CHUNK)])
+    T = solutions
     res = np.abs(goal_residual(np.nan_to_num(T), goal))
     res[np.isnan(T[..., 0])] = np.inf
     best = res.min(axis=1)
@@ -747,14 +755,21 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
     # mode's ms_per_point counted (4 ms against 0.35 for the rest)
     track_psom(net, path[:1])
     goals = {m: mode_goal(m, joint, angle_deg) for m in MODES}
-    solutions = self_motion(path)
+    # the self-motion samples a chunk of points at a time: all of them at once took 1.6 MB a point
+    # (5 GB for --points 3000)
+    unreachable, optima = [], {m: [] for m, g in goals.items() if g is not None}
+    for i in range(0, len(path), OPTIMUM_CHUNK):
+        solutions = self_motion(path[i:i + OPTIMUM_CHUNK])
+        unreachable.append(np.all(np.isnan(solutions[..., 0]), axis=1))
+        for m in optima:
+            optima[m].append(goal_optimum(None, goals[m], solutions=solutions))
+    optima = {m: np.concatenate(v) for m, v in optima.items()}
     # every mode would report metres of error on a path the arm cannot reach, and a NaN optimum
-    out = np.flatnonzero(np.all(np.isnan(solutions[..., 0]), axis=1))
+    out = np.flatnonzero(np.concatenate(unreachable))
     if len(out):
         raise ValueError(f"the path (PATH_CENTER {list(PATH_CENTER)}, PATH_SEMI_AXES {list(PATH_SEMI_AXES)}, PATH_TILT_DEG "
                          f"{PATH_TILT_DEG}) leaves the arm's workspace within its joint ranges: {len(out)} of "
                          f"{len(path)} points unreachable, the first at {np.round(path[out[0]], 4).tolist()} m")
-    optima = {m: goal_optimum(path, g, solutions=solutions) for m, g in goals.items() if g is not None}
     rows, base_rows, tracks = [], [], {}
     for m in modes:
         for sched in (("none",) if goals[m] is None else schedules):
