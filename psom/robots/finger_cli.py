@@ -38,8 +38,8 @@ def add_arguments(parser):
     parser.add_argument("--force", action="store_true", help="overwrite an existing --figure file")
     parser.add_argument("--compare", action="store_true",
                         help="the whole table: every method for n = 3 ... --max-n (takes minutes: MLP training)")
-    parser.add_argument("--max-n", type=int, default=10, help="with --compare: the largest n, 3..12 (default 10)")
-    parser.add_argument("--mlp-iter", type=int, default=5000,
+    parser.add_argument("--max-n", type=int, default=None, help="with --compare: the largest n, 3..12 (default 10)")
+    parser.add_argument("--mlp-iter", type=int, default=None,
                         help="with --compare: L-BFGS iteration cap per MLP and seed (default 5000)")
     parser.add_argument("--workers", type=int, default=None,
                         help="with --compare: processes that train the MLPs (default: the CPUs, at most 2); "
@@ -53,6 +53,8 @@ def _check(args):
         given = [f"--{k}" for k in ("n", "nodes", "local", "figure") if getattr(args, k) is not None]
         if given:
             raise UsageError(f"--compare runs every method and n; drop {', '.join(given)}")
+        args.max_n = 10 if args.max_n is None else args.max_n
+        args.mlp_iter = 5000 if args.mlp_iter is None else args.mlp_iter
         if not MAX_N_RANGE[0] <= args.max_n <= MAX_N_RANGE[1]:
             raise UsageError(f"--max-n must lie in {MAX_N_RANGE[0]}..{MAX_N_RANGE[1]}, got {args.max_n}")
         if args.mlp_iter < 1:
@@ -62,6 +64,12 @@ def _check(args):
     else:
         if args.workers is not None:
             raise UsageError("--workers goes with --compare (only its MLP training runs in worker processes)")
+        # accepted and ignored before: a single evaluation has no MLPs, no n range and no progress messages
+        alone = [f"--{k.replace('_', '-')}" for k in ("max_n", "mlp_iter") if getattr(args, k) is not None]
+        alone += ["--quiet"] if args.quiet else []
+        if alone:
+            raise UsageError(f"{' and '.join(alone)} {'goes' if len(alone) == 1 else 'go'} with --compare "
+                             "(a single evaluation trains no MLPs and prints no progress)")
         args.n = 3 if args.n is None else args.n
         args.nodes = args.nodes or "equidistant"
         if not N_RANGE[0] <= args.n <= N_RANGE[1]:

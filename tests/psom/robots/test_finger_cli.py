@@ -81,6 +81,9 @@ def test_compare_json_tiny(capsys):
     ["--compare", "--mlp-iter", "0"],
     ["--compare", "--workers", "0"],
     ["--workers", "2"],
+    ["--max-n", "5"],
+    ["--mlp-iter", "10"],
+    ["--quiet"],
 ])
 def test_user_errors_exit_2_with_one_line(capsys, argv):
     assert main(["finger"] + argv) == 2
