@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -291,6 +292,28 @@ def make_out_dir(path):
     if not os.access(path, os.W_OK | os.X_OK):
         raise UsageError(f"cannot write into the output folder {path}")
     return path
+
+
+@contextlib.contextmanager
+def out_dir_lock(path):
+    """Hold the output folder ``path`` for this run: UsageError if another run holds it.
+
+    An advisory ``flock`` on the folder itself: the kernel releases it when
+    the holder ends, however it ends, so no lock file is left behind.  Two
+    runs into one folder shared its checkpoint, and the second died with a
+    traceback when the first removed it at its end.
+    """
+    import fcntl
+
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UsageError(f"{path} is being written by another run (let it finish, or give another --out)") from None
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
 
 
 def check_writable(paths, force):

@@ -366,7 +366,7 @@ def _rate(n, times, work):
 def run(args):
     from ..pipeline import LabelsDetector, Pipeline, load_detector
     from ..stereo_video import VideoError
-    from ._inputs import make_out_dir
+    from ._inputs import make_out_dir, out_dir_lock
 
     rig, palm, reader, out, outputs, key = prepare(args)
     try:
@@ -384,115 +384,116 @@ def run(args):
     pipe = Pipeline(rig, palm, detector, hand=hand, mono=args.mono, refine=args.refine,
                     right_check=not args.no_right_check, stereo_mode=args.stereo)
     make_out_dir(out)
-    ckpt = Checkpoint(out, key)
-    differ = ckpt.differences() if ckpt.exists() else []
-    if differ:
-        if not args.force:
-            raise UsageError(f"{ckpt.dir} holds an interrupted run of other inputs or options (differing: "
-                             f"{', '.join(differ)}; use --force to discard it)")
-        ckpt.discard()
-    resumed, state, times = ckpt.load() if ckpt.exists() else (None, None, {})
-    ckpt.start()
-    if state is not None:
-        pipe.tracker.set_state(state)
-    start = 0 if resumed is None else int(resumed["frames"][-1]) + 1
-    if args.labels:
-        pipe.detector = LabelsDetector(args.labels, start=start)  # read and checked in prepare()
-        _note_labels_hand(args, pipe.detector, hand)
-    if resumed is not None and not args.quiet:
-        print(f"resuming at frame {start} ({ckpt.dir})")
-    rows = {k: [resumed[k]] if resumed is not None else [] for k in Checkpoint.FIELDS}
-    reader.close()
-    reader = _reopen(args, start)
-    # (FrameResults, the tracking state after them) per batch, appended in one step: an interrupt inside
-    # pipe.process, after its tracker moved on but before its rows came back, cannot checkpoint a state ahead
-    pending = []
-    chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0, "refine_s": 0.0, "wall_s": 0.0}
-    last_decode = 0.0
-    last_wall = None  # set after the warm-up: the one-time start-up is not part of the rate
-
-    def flush():
-        nonlocal last_decode, last_wall
-        if not pending:
-            return
-        part = {k: np.concatenate([getattr(res, k) for res, _ in pending]) for k in Checkpoint.FIELDS}
-        chunk_times["decode_s"] = reader.decode_seconds - last_decode
-        last_decode = reader.decode_seconds
-        now = time.perf_counter()
-        chunk_times["wall_s"] = now - last_wall
-        last_wall = now
-        ckpt.save(part, pending[-1][1], chunk_times)
-        for k in Checkpoint.FIELDS:
-            rows[k].append(part[k])
-        pending.clear()
-        for k, v in chunk_times.items():
-            times[k] = times.get(k, 0.0) + v
-            chunk_times[k] = 0.0
-
-    bar = None
-    if not args.quiet:
-        from tqdm import tqdm
-
-        bar = tqdm(total=reader.n_frames if reader.n_frames > 0 else None, initial=start, desc="process",
-                   unit="frame", mininterval=0.5)
-    per_chunk = max(1, CHUNK_FRAMES // args.batch) * args.batch
-    try:
-        for idx, lefts, rights in reader.batches(args.batch):
-            if last_wall is None:  # traces the detector's graphs, loads the compiled search; then forgotten
-                pipe.warm_up(lefts, None if args.mono else rights)
-                last_wall = time.perf_counter()
-            t = pipe.times
-            before = (t.detect, t.stereo, t.psom, t.refine)
-            res = pipe.process(idx, lefts, None if args.mono else rights)
-            chunk_times["detect_s"] += t.detect - before[0]
-            chunk_times["stereo_s"] += t.stereo - before[1]
-            chunk_times["psom_s"] += t.psom - before[2]
-            chunk_times["refine_s"] += t.refine - before[3]
-            pending.append((res, pipe.tracker.state()))
-            if sum(len(r.frames) for r, _ in pending) >= per_chunk:
-                flush()
-            if bar is not None:
-                bar.update(len(idx))
-    except VideoError as e:
-        flush()
-        raise UsageError(f"{e} (the {sum(len(f) for f in rows['frames'])} frames before it are kept in {ckpt.dir})") from None
-    except ValueError as e:  # a labels file shorter than the video
-        if not args.labels:
-            raise
-        flush()
-        raise UsageError(str(e)) from None
-    except BaseException:
-        flush()
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
+    with out_dir_lock(out):  # a second run into this folder would share its checkpoint
+        ckpt = Checkpoint(out, key)
+        differ = ckpt.differences() if ckpt.exists() else []
+        if differ:
+            if not args.force:
+                raise UsageError(f"{ckpt.dir} holds an interrupted run of other inputs or options (differing: "
+                                 f"{', '.join(differ)}; use --force to discard it)")
+            ckpt.discard()
+        resumed, state, times = ckpt.load() if ckpt.exists() else (None, None, {})
+        ckpt.start()
+        if state is not None:
+            pipe.tracker.set_state(state)
+        start = 0 if resumed is None else int(resumed["frames"][-1]) + 1
+        if args.labels:
+            pipe.detector = LabelsDetector(args.labels, start=start)  # read and checked in prepare()
+            _note_labels_hand(args, pipe.detector, hand)
+        if resumed is not None and not args.quiet:
+            print(f"resuming at frame {start} ({ckpt.dir})")
+        rows = {k: [resumed[k]] if resumed is not None else [] for k in Checkpoint.FIELDS}
         reader.close()
-    flush()
-    if not rows["frames"]:
-        raise UsageError("the video holds no frames")
-    all_rows = {k: np.concatenate(v) for k, v in rows.items()}
-    _note_nothing_measured(args, all_rows)
-    extra = []
-    if args.render:
-        vid = ckpt.dir / VIDEO
-        if not vid.exists():
-            t0 = time.perf_counter()
-            render_video(vid, args.left, args.side_by_side, all_rows, rig, palm, reader.fps, progress=not args.quiet,
-                         hand=hand)
-            times["render_s"] = time.perf_counter() - t0
-        extra.append((vid, VIDEO))
-    summary = build_summary(args, key, all_rows, times, reader, hand)
-    write_outputs(out, all_rows, summary, hand, extra)
-    stale = out / VIDEO
-    if not args.render and stale.is_file():  # only with --force (see prepare): an earlier run's video
-        stale.unlink()
+        reader = _reopen(args, start)
+        # (FrameResults, the tracking state after them) per batch, appended in one step: an interrupt inside
+        # pipe.process, after its tracker moved on but before its rows came back, cannot checkpoint a state ahead
+        pending = []
+        chunk_times = {"decode_s": 0.0, "detect_s": 0.0, "stereo_s": 0.0, "psom_s": 0.0, "refine_s": 0.0, "wall_s": 0.0}
+        last_decode = 0.0
+        last_wall = None  # set after the warm-up: the one-time start-up is not part of the rate
+
+        def flush():
+            nonlocal last_decode, last_wall
+            if not pending:
+                return
+            part = {k: np.concatenate([getattr(res, k) for res, _ in pending]) for k in Checkpoint.FIELDS}
+            chunk_times["decode_s"] = reader.decode_seconds - last_decode
+            last_decode = reader.decode_seconds
+            now = time.perf_counter()
+            chunk_times["wall_s"] = now - last_wall
+            last_wall = now
+            ckpt.save(part, pending[-1][1], chunk_times)
+            for k in Checkpoint.FIELDS:
+                rows[k].append(part[k])
+            pending.clear()
+            for k, v in chunk_times.items():
+                times[k] = times.get(k, 0.0) + v
+                chunk_times[k] = 0.0
+
+        bar = None
         if not args.quiet:
-            print(f"removed {stale}: an earlier run's reconstruction (this run did not --render)")
-    ckpt.discard()
-    if not args.quiet:
-        print(f"wrote {len(all_rows['frames'])} frames to {out}/ ({', '.join(summary['outputs'])})")
-    return 0
+            from tqdm import tqdm
+
+            bar = tqdm(total=reader.n_frames if reader.n_frames > 0 else None, initial=start, desc="process",
+                       unit="frame", mininterval=0.5)
+        per_chunk = max(1, CHUNK_FRAMES // args.batch) * args.batch
+        try:
+            for idx, lefts, rights in reader.batches(args.batch):
+                if last_wall is None:  # traces the detector's graphs, loads the compiled search; then forgotten
+                    pipe.warm_up(lefts, None if args.mono else rights)
+                    last_wall = time.perf_counter()
+                t = pipe.times
+                before = (t.detect, t.stereo, t.psom, t.refine)
+                res = pipe.process(idx, lefts, None if args.mono else rights)
+                chunk_times["detect_s"] += t.detect - before[0]
+                chunk_times["stereo_s"] += t.stereo - before[1]
+                chunk_times["psom_s"] += t.psom - before[2]
+                chunk_times["refine_s"] += t.refine - before[3]
+                pending.append((res, pipe.tracker.state()))
+                if sum(len(r.frames) for r, _ in pending) >= per_chunk:
+                    flush()
+                if bar is not None:
+                    bar.update(len(idx))
+        except VideoError as e:
+            flush()
+            raise UsageError(f"{e} (the {sum(len(f) for f in rows['frames'])} frames before it are kept in {ckpt.dir})") from None
+        except ValueError as e:  # a labels file shorter than the video
+            if not args.labels:
+                raise
+            flush()
+            raise UsageError(str(e)) from None
+        except BaseException:
+            flush()
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+            reader.close()
+        flush()
+        if not rows["frames"]:
+            raise UsageError("the video holds no frames")
+        all_rows = {k: np.concatenate(v) for k, v in rows.items()}
+        _note_nothing_measured(args, all_rows)
+        extra = []
+        if args.render:
+            vid = ckpt.dir / VIDEO
+            if not vid.exists():
+                t0 = time.perf_counter()
+                render_video(vid, args.left, args.side_by_side, all_rows, rig, palm, reader.fps, progress=not args.quiet,
+                             hand=hand)
+                times["render_s"] = time.perf_counter() - t0
+            extra.append((vid, VIDEO))
+        summary = build_summary(args, key, all_rows, times, reader, hand)
+        write_outputs(out, all_rows, summary, hand, extra)
+        stale = out / VIDEO
+        if not args.render and stale.is_file():  # only with --force (see prepare): an earlier run's video
+            stale.unlink()
+            if not args.quiet:
+                print(f"removed {stale}: an earlier run's reconstruction (this run did not --render)")
+        ckpt.discard()
+        if not args.quiet:
+            print(f"wrote {len(all_rows['frames'])} frames to {out}/ ({', '.join(summary['outputs'])})")
+        return 0
 
 
 def _load_labels(args, reader):

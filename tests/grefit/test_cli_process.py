@@ -194,6 +194,28 @@ def test_partial_of_other_inputs_needs_force(clip, tmp_path, use_labels, capsys)
     assert run(process_args(clip, out, "--force"), capsys)[0] == 0
 
 
+def test_a_second_run_into_a_busy_folder_is_refused(clip, tmp_path, use_labels, capsys):
+    # two runs into one folder shared its checkpoint; the second died with a traceback when the first,
+    # done, removed it. A run in another process holds the folder (flock, released however it ends)
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDONLY); "
+                               "fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)", str(out)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        rc, cap = run(process_args(clip, out), capsys)
+        assert rc == 2 and "being written by another run" in cap.err and len(cap.err.strip().splitlines()) == 1
+        assert list(out.iterdir()) == []  # nothing written, no checkpoint started
+    finally:
+        holder.kill()
+        holder.wait()
+    assert run(process_args(clip, out), capsys)[0] == 0  # released with its holder
+
+
 def write_frames(path, n, size=(640, 480), fps=30.0):
     from grefit.video import VideoSink
 
