@@ -103,7 +103,7 @@ def run(args):
                                      quiet=args.quiet))
     process_cmd.run(argparse.Namespace(left=str(out / "left.mp4"), right=str(out / "right.mp4"), side_by_side=False,
                                        rig=str(out / "rig.yaml"), palm=None, out=str(out), render=True, mono=False,
-                                       force=True, detector="cnn" if oracle else args.detector,
+                                       force=True, detector=None if oracle else args.detector,
                                        labels=str(out / "labels.json") if oracle else None, refine=0, batch=32,
                                        no_right_check=False, stereo=DEFAULT_STEREO_MODE,
                                        quiet=args.quiet))

@@ -58,7 +58,7 @@ def add_arguments(p):
     p.add_argument("--render", action="store_true", help="also write reconstruction.mp4 (input beside the rendered hand)")
     p.add_argument("--mono", action="store_true", help="left view only: 2-D fingertips under the tendon coupling")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs (and discard a foreign partial run)")
-    p.add_argument("--detector", choices=("cnn", "llm"), default="cnn", help="fingertip detector (default cnn)")
+    p.add_argument("--detector", choices=("cnn", "llm"), default=None, help="fingertip detector (default cnn)")
     p.add_argument("--labels", metavar="LABELS.json",
                    help="instead of a detector, the true tip pixels of a grefit synth labels.json (tests the stereo "
                         "and PSOM stages alone)")
@@ -103,6 +103,9 @@ def prepare(args):
         raise UsageError(f"--batch must be positive, got {args.batch}")
     hand = hand_from_args(args)
     check_mode_options(args)
+    if args.labels and args.detector is not None:  # it was dropped without a word
+        raise UsageError(f"--labels stands in for the detector; drop --detector {args.detector}")
+    args.detector = args.detector or "cnn"
     if args.side_by_side and args.right:
         raise UsageError("--side-by-side takes one video file, not two")
     if not args.side_by_side and not args.right and not args.mono:
@@ -308,6 +311,8 @@ def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=
             view = renderer.render(angles, rig, "left", palm).rgb
             left = np.ascontiguousarray(frame)
             for f in range(5):
+                if not np.all(np.isfinite(tips_px[i, f])):  # a tip at or behind the camera has no pixel
+                    continue
                 u, v = np.round(tips_px[i, f]).astype(int)
                 colour = (40, 220, 60) if found[f] else (230, 40, 40)
                 cv2.circle(left, (int(u), int(v)), 5, colour, 2, lineType=cv2.LINE_AA)

@@ -318,6 +318,9 @@ def test_labels_instead_of_a_detector_and_demo(clip, tmp_path, capsys):
     rc, cap = run(process_args(clip, tmp_path / "lab3", "--labels", str(tmp_path / "long.json")), capsys)
     assert rc == 0 and "first" in cap.err and "are used" in cap.err, cap.err
     assert (tmp_path / "lab3" / "angles.csv").read_text() == (out / "angles.csv").read_text()
+    # a detector beside the labels was dropped without a word
+    rc, cap = run(process_args(clip, tmp_path / "lab4", "--labels", str(clip / "labels.json"), "--detector", "llm"), capsys)
+    assert rc == 2 and "drop --detector llm" in cap.err and not (tmp_path / "lab4").exists()
     rc, cap = run(["demo", "--detector", "oracle", "--out", str(tmp_path / "demo"), "--frames", "10", "--n-eval", "4",
                    "--quiet"], capsys)
     assert rc == 0 and "fingertip error" in cap.out
