@@ -69,6 +69,11 @@ def _cv_message(e):
     m = re.search(r"\((\d+)\): (.*?)'?$", text)
     if m:
         return f"line {m.group(1)}: {m.group(2)}"
+    # "...persistence.cpp:2884: error: (-2:Unspecified error) readRawData can only ... in function 'readRaw'":
+    # the message after OpenCV's error code (the last 160 characters cut a source path mid-word)
+    m = re.search(r"error: \([^)]*\) (.*?)(?: in function '[^']*')?$", text)
+    if m:
+        return m.group(1)
     return text[-160:] if text else type(e).__name__
 
 
@@ -287,7 +292,9 @@ class StereoRig:
         Returns
         -------
         ndarray, shape (N, 2)
-            Pixel coordinates ``(u, v)``.
+            Pixel coordinates ``(u, v)``; NaN for points at or behind the
+            view's camera plane (z <= 0 there), which ``cv2.projectPoints``
+            mirrors into the image (or puts at the principal point).
         """
         P = _points3(points_left_cam)
         if len(P) == 0:
@@ -295,7 +302,10 @@ class StereoRig:
         R, t = self.extrinsics(view)
         rvec = cv2.Rodrigues(R)[0]
         uv, _ = cv2.projectPoints(P, rvec, t.reshape(3, 1), self.K(view), self.D(view))
-        return uv.reshape(-1, 2)
+        uv = uv.reshape(-1, 2)
+        behind = (P @ np.asarray(R, float).T + np.asarray(t, float).reshape(1, 3))[:, 2] <= 0
+        uv[behind] = np.nan
+        return uv
 
     def rectify(self, alpha=0.0):
         """``cv2.stereoRectify`` and the rectification maps (cached per ``alpha``).
@@ -384,7 +394,10 @@ class StereoRig:
             vals = {}
             for name in ("K1", "D1", "K2", "D2", "R", "T"):
                 node = fs.getNode(name)
-                m = node.mat() if node.isMap() else None
+                try:
+                    m = node.mat() if node.isMap() else None
+                except (cv2.error, SystemError) as e:  # a non-number among its data: name the field
+                    raise ValueError(f"{path}: field {name} is not a matrix of numbers ({_cv_message(e)})") from None
                 if m is None:
                     raise ValueError(f"{path}: missing or non-matrix field {name}")
                 vals[name] = m

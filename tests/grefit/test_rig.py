@@ -81,6 +81,17 @@ def test_project_matches_pinhole_for_zero_distortion():
     np.testing.assert_allclose(rig.project(X, "right"), expect_r, atol=1e-9)
 
 
+def test_points_at_or_behind_a_camera_have_no_pixel():
+    # cv2.projectPoints put a point on the camera plane at the principal point and mirrored one
+    # behind the camera into the image
+    rig = default_rig()
+    X = np.array([[0.1, 0.0, 0.0], [0.1, 0.05, -0.3], [0.01, -0.02, 0.35]])
+    uv = rig.project(X, "left")
+    assert np.all(np.isnan(uv[:2])) and np.all(np.isfinite(uv[2]))
+    # the right camera's plane, not the left's, decides for the right view (R = I: the same z here)
+    assert np.all(np.isnan(rig.project(X, "right")[:2]))
+
+
 def test_default_rig_and_palm_pose():
     rig = default_rig()
     assert rig.image_size == (640, 480)
@@ -126,6 +137,10 @@ def test_palm_pose_file_with_a_key_written_twice_is_refused(tmp_path, capsys):
         ("x: [\n", "not an OpenCV FileStorage"),
         ("%YAML:1.0\n---\nK1: 3\n", "K1"),
         ("hello\n", "not an OpenCV FileStorage"),
+        # a word among the numbers: the message was OpenCV's, cut mid-path, naming no field
+        ("%YAML:1.0\n---\nK1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ a, 0., 320., 0., 800., "
+         "240., 0., 0., 1. ]\n", r"field K1 is not a matrix of numbers \(readRawData can only be used to read plain "
+                                 r"sequences of numbers\)$"),
     ],
 )
 def test_malformed_yaml_is_a_value_error(tmp_path, text, match):
