@@ -74,7 +74,10 @@ class LLMDetector:
         if not os.path.exists(path):
             raise FileNotFoundError(f"no LLM detector weights at {path}: run tools/train_detector.py")
         try:  # another file was numpy's pickle refusal, a zip error or a KeyError for a missing array
-            z = np.load(path, allow_pickle=False)
+            try:
+                z = np.load(path, allow_pickle=False)
+            except ValueError:  # numpy's advice to load it unpickled (allow_pickle=) misled: it is no archive at all
+                raise ValueError(f"{path}: not a {FORMAT} file (not an .npz archive)") from None
             if not hasattr(z, "files"):  # a .npy file: one array, no archive
                 raise ValueError(f"{path}: not a {FORMAT} file (a single array, not an .npz archive)")
             with z:

@@ -200,6 +200,8 @@ def test_detectors_name_a_file_that_holds_no_weights(tmp_path):
     for path in (junk, DEFAULT_WEIGHTS, array, tmp_path):
         with pytest.raises(ValueError, match=rf"{path}: not a grefit-llm-detector-1 file"):
             LLMDetector.load(path)
+    with pytest.raises(ValueError, match=r"not a grefit-llm-detector-1 file \(not an \.npz archive\)$"):
+        LLMDetector.load(junk)  # numpy's advice to load it with allow_pickle= misled
 
 
 def test_as_batch_reports_the_shape_it_was_given():
