@@ -10,7 +10,10 @@ PSOMs), and the result is compared with the ground truth of the renderer:
 * ``angle_*_deg``: the four angles of those digits against the true ones;
 * ``psom_stage_*_mm``: the true 3-D fingertips fed straight into the PSOMs
   (the paper's measure), over every tip of every posture;
-* ``detection_mean_px``: the detector's pixel error on visible tips;
+* ``detection_mean_px``: the detector's pixel error on the tips visible in
+  the left view, in the frames where it found a hand, whether it reported
+  each tip or withheld it (``grefit detect-eval`` counts the reported tips
+  only, so it reads lower); null when it found no hand at all;
 * ``visible_fraction``: tips visible in both views, of all tips;
 * ``frames_per_second``: detect + stereo + PSOM, rendering excluded, after
   one untimed warm-up pass over the first batch (the first call traces the
