@@ -28,13 +28,16 @@ class SOM:
     shape stays twisted.  Where the data spread alike along several axes
     (a cube of samples) their principal axes are an arbitrary frame, and a
     map started in it can stay twisted too: ``n_rotations`` more starts, the
-    PCA frame turned by fixed random rotations, are trained as well.  Shuffled
-    samples of a 4×4×4 cube came out in order 13 times in 20 with the
-    pairings alone and 60 epochs, 60 in 60 with 4 rotations and 200 epochs;
-    of a 4×4×4 box with spans (0.6, 1.5, 1.5) 8 in 20 before, 58 in 60 now.
-    The batch rule can still fold a map that started right (the broad first
-    neighbourhood shrinks it to a point and it must unfold again): no start
-    guarantees the order, so check it where it matters.
+    PCA frame turned by fixed random rotations, are trained as well.  PCA
+    starts are trained twice, from the broad default first neighbourhood,
+    which pulls a start to a point and unfolds it again, and from one node's
+    width, which keeps a start that already fits.  Shuffled samples of a
+    4×4×4 cube came out in order 13 times in 20 with the pairings alone (60
+    epochs, broad start only) and 60 in 60 now; of a 4×4×4 box with spans
+    (1, 2, 3) and Gaussian noise of σ = 0.01 2 in 30 before, 30 in 30 now;
+    of a box with spans (0.6, 1.5, 1.5) 8 in 20 before and 28 in 30 now
+    noise-free, but with that noise only 1 and 13 in 30.  No start
+    guarantees the order: check it where it matters.
 
     Parameters
     ----------
@@ -103,9 +106,13 @@ class SOM:
         if rs is not None and not isinstance(rs, generator) and (
                 isinstance(rs, (bool, np.bool_)) or not isinstance(rs, (int, np.integer)) or rs < 0):
             raise ValueError(f"random_state must be None, a non-negative integer or a numpy Generator, got {rs!r}")
+        # the broad default first neighbourhood (half the grid) pulls any start to a point and unfolds it
+        # again, which undoes a PCA start that already fit (on noisy samples of a 4x4x4 box it came out folded
+        # 59 times in 60); a narrow one (one node) keeps it: PCA starts are trained with both
+        widths = [s0] if self.sigma is not None or self.init != "pca" or s0 <= 1.0 else [s0, 1.0]
         best = None
-        for W in self._initials(X, shape, grid):
-            W = self._train(X, W, d2_grid, s0, s1)
+        for W, width in [(W, width) for W in self._initials(X, shape, grid) for width in widths]:
+            W = self._train(X, W, d2_grid, width, s1)
             qe = float(np.mean(np.sqrt(((X - W[self._bmu(X, W)]) ** 2).sum(-1))))
             # ties (float noise between equal maps) keep the earlier pairing; the
             # margin is relative, an absolute 1e-12 swallowed real differences

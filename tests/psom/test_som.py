@@ -61,6 +61,21 @@ def test_som_orders_shuffled_cubes_whose_principal_axes_are_arbitrary():
                                        err_msg=f"seed {seed}, axis {axis}")
 
 
+def test_som_orders_noisy_samples_of_a_box():
+    # the broad first neighbourhood alone pulled the fitting PCA start to a point and unfolded it folded
+    # (2 of 30 shuffles in order); the narrow-width start keeps it
+    pts = psom.grid_points([np.linspace(0, 1, 4), np.linspace(0, 2, 4), np.linspace(0, 3, 4)]).reshape(-1, 3)
+    for seed in range(5):
+        X = pts + np.random.default_rng(100 + seed).normal(scale=0.01, size=pts.shape)
+        perm = np.random.default_rng(seed).permutation(len(X))
+        ordered = psom.SOM((4, 4, 4)).fit(X[perm]).order(X[perm])
+        # each ordered sample's true node: grid neighbours must be true neighbours
+        node = np.argmin(((ordered.reshape(-1, 1, 3) - pts[None]) ** 2).sum(-1), axis=1)
+        idx = np.stack(np.unravel_index(node, (4, 4, 4)), axis=-1).reshape(4, 4, 4, 3)
+        for axis in range(3):
+            assert np.all(np.abs(np.diff(idx, axis=axis)).sum(-1) == 1), (seed, axis)
+
+
 def test_som_then_psom_refines_with_the_online_rule():
     shape = (4, 4)
     pts = psom.grid_points([np.linspace(0, 1, 4)] * 2).reshape(-1, 2)
