@@ -234,7 +234,8 @@ class FrameResults:
     detections_px : (B, 5, 2) float
         The detector's left-image tip pixels.
     residual : (B, 5) float
-        Posture residual (mm; pixels in mono mode), NaN where not found.
+        Posture residual (mm; pixels in mono mode), NaN where no tip was measured;
+        where a measured tip was refused (``found`` False, confidence 0), the residual that refused it.
     """
 
     frames: np.ndarray

@@ -172,7 +172,9 @@ class PostureResult:
         The model's fingertips at ``angles_deg`` (forward kinematics), metres, hand frame.
     residual : (B, 5) float
         Distance of the measurement from the model's fingertip: millimetres for
-        3-D input, pixels for mono input; NaN where no measurement was used.
+        3-D input, pixels for mono input; NaN where no measurement was given.
+        A measurement that was given but ``rejected`` keeps the residual that
+        rejected it (``found`` False, confidence 0): how far off it was.
     confidence : (B, 5) float in [0, 1]
         ``exp(-residual^2 / 2 sigma^2)``, 0 where the tip was not found.
     found : (B, 5) bool
@@ -377,7 +379,11 @@ class HandPosture:
         tips_hand : (5, 3) or (B, 5, 3) float, metres, hand frame
             NaN rows count as not found.
         s0 : (5, 3) or (B, 5, 3), optional
-            Warm start (a previous :attr:`PostureResult.s`).
+            Warm start (a previous :attr:`PostureResult.s`).  Near the box's
+            edge (a PIP near 0) a warm start, even from the true posture, can
+            end in a worse fit than the cold start from the nearest node
+            (0.6 % of 500 random postures' tips, up to 1.8 mm off): :class:`PostureTracker`
+            runs both and keeps the better.
         found : (5,) or (B, 5) bool, optional
             Which tips were measured; the others keep ``prev_angles``.
         prev_angles : (20,) or (B, 20), optional
