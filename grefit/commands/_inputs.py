@@ -311,6 +311,8 @@ def out_dir_lock(path):
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise UsageError(f"{path} is being written by another run (let it finish, or give another --out)") from None
+        except OSError:  # a file system without locks (some network mounts): run unguarded, as before
+            pass
         yield
     finally:
         os.close(fd)  # closing releases the lock
