@@ -12,6 +12,9 @@ from ._nodes import equidistant_nodes
 
 __all__ = ["SOM"]
 
+#: leading principal spreads closer than this ratio count as alike: their axes are an arbitrary frame
+DEGENERATE_SPREAD = 1.3
+
 
 class SOM:
     """A batch Kohonen SOM on a rectangular grid of any dimension.
@@ -27,8 +30,9 @@ class SOM:
     smallest quantisation error kept, since a map started across the data's
     shape stays twisted.  Where the data spread alike along several axes
     (a cube of samples) their principal axes are an arbitrary frame, and a
-    map started in it can stay twisted too: ``n_rotations`` more starts, the
-    PCA frame turned by fixed random rotations, are trained as well.  PCA
+    map started in it can stay twisted too: there (leading spreads within a
+    ratio of :data:`DEGENERATE_SPREAD`) ``n_rotations`` more starts, the PCA
+    frame turned by fixed random rotations, are trained as well.  PCA
     starts are trained twice, from the broad default first neighbourhood,
     which pulls a start to a point and unfolds it again, and from one node's
     width, which keeps a start that already fits.  Shuffled samples of a
@@ -37,7 +41,9 @@ class SOM:
     (1, 2, 3) and Gaussian noise of σ = 0.01 2 in 30 before, 30 in 30 now;
     of a box with spans (0.6, 1.5, 1.5) 8 in 20 before and 28 in 30 now
     noise-free, but with that noise only 1 and 13 in 30.  No start
-    guarantees the order: check it where it matters.
+    guarantees the order: check it where it matters.  A fit trains up to
+    ``2 (1 + n_rotations)`` maps per distinct pairing, each ``n_epochs``
+    long (a 4×4×4 cube: 10 maps, about 0.1 s).
 
     Parameters
     ----------
@@ -50,8 +56,8 @@ class SOM:
     init : {"pca", "random"}
     random_state : int, numpy Generator or None
     n_rotations : int, >= 0
-        Extra PCA starts in a rotated frame (``init="pca"`` with two or more
-        grid axes); each costs one more training.
+        Extra PCA starts in a rotated frame (``init="pca"``, two or more grid
+        axes, leading spreads alike); each costs one more training.
 
     Attributes
     ----------
@@ -149,7 +155,9 @@ class SOM:
             return [np.tile(mean, (n_nodes, 1))]
         # the PCA frame itself, then turned by fixed rotations (deterministic, whatever random_state says)
         frames = [np.eye(k)]
-        if k >= 2:
+        # only where two of the leading spreads are alike is the frame arbitrary (each start costs a training)
+        alike = k >= 2 and bool(np.any(std[1:k] > std[:k - 1] / DEGENERATE_SPREAD))
+        if alike:
             turn = np.random.default_rng(0)
             for _ in range(int(self.n_rotations)):
                 q, r = np.linalg.qr(turn.normal(size=(k, k)))
