@@ -39,11 +39,45 @@ def refuse_existing(prog, paths, force):
             sys.exit(2)
 
 
-def parse_args(argv, description, n, n_help, seed, out, min_n=1):
-    """``--n``, ``--seed``, ``--out`` with these defaults and ``--force``.
+#: what matplotlib's savefig (``save``) and OpenCV's imwrite (``save_image``) are asked to write here
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
-    ``--n`` below ``min_n`` is a usage error, and so is an existing ``--out``
-    without ``--force``.
+
+def check_out_file(ap, path, force, suffixes, flag="--out"):
+    """Usage errors (exit status 2), before the work, for an output file ``path``.
+
+    A folder at ``path``, a suffix the writer does not know (matplotlib named
+    the random suffix of its temporary file), a file where a parent folder
+    should be, or an existing file without ``force``: each ended in a
+    traceback after the whole run.  Missing parent folders are made when the
+    file is written.
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        ap.error(f"{flag} {path} is a folder; give a file name")
+    if os.path.splitext(path)[1].lower() not in suffixes:
+        ap.error(f"{flag} must end in {', '.join(suffixes)}, got {os.path.basename(path)!r}")
+    parent = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        ap.error(f"{flag} {path}: {parent} is a file, not a folder")
+    refuse_existing(ap.prog, [path], force)
+
+
+def check_out_dir(ap, path, flag="--out"):
+    """A usage error (exit status 2) where the output folder ``path`` exists as something else."""
+    if path is not None and os.path.exists(path) and not os.path.isdir(path):
+        ap.error(f"{flag} {path} exists and is not a folder")
+
+
+def parse_args(argv, description, n, n_help, seed, out, min_n=1):
+    """``--n``, ``--seed``, ``--out`` (a figure file) with these defaults and ``--force``.
+
+    ``--n`` below ``min_n``, a negative seed, and an ``--out`` that
+    :func:`check_out_file` refuses (an existing one without ``--force``) are
+    usage errors.
     """
     ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--n", type=int, default=n, help=n_help)
@@ -51,8 +85,8 @@ def parse_args(argv, description, n, n_help, seed, out, min_n=1):
     ap.add_argument("--out", default=str(out))
     add_force(ap, "an existing --out file")
     args = ap.parse_args(argv)
-    require_range(ap, args, n=(min_n, None))
-    refuse_existing(ap.prog, [args.out], args.force)
+    require_range(ap, args, n=(min_n, None), seed=(0, None))
+    check_out_file(ap, args.out, args.force, FIGURE_SUFFIXES)
     return args
 
 
@@ -70,6 +104,7 @@ def save(fig, path, dpi=110):
     """Write ``fig`` to ``path`` atomically (a half-written figure never replaces the committed one)."""
     from psom._io import atomic_path
 
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi)
 

@@ -20,7 +20,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 from psom.robots import arm  # noqa: E402
 from psom.robots.arm_plot import panels_figure  # noqa: E402
-from tools._figures import add_force, refuse_existing, require_range  # noqa: E402
+from tools._figures import add_force, check_out_dir, refuse_existing, require_range  # noqa: E402
 
 FIGURES = ("arm_fixed.png", "arm_decay.png", "arm_baseline.png")
 
@@ -70,6 +70,7 @@ def main(argv=None):
     add_force(ap, "existing figures in --out")
     args = ap.parse_args(argv)
     require_range(ap, args, points=(8, 100_000))  # as psom arm --points
+    check_out_dir(ap, args.out)
     refuse_existing(ap.prog, [os.path.join(args.out, name) for name in FIGURES], args.force)
     os.makedirs(args.out, exist_ok=True)
     report, tracks, path = arm.experiment(n_points=args.points)

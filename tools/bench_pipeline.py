@@ -44,6 +44,10 @@ from grefit.cli import bounded_omp_spin  # noqa: E402  (torch's OpenMP spin limi
 bounded_omp_spin()
 
 
+#: what a clip folder holds (``grefit synth``'s outputs that the benchmark reads)
+CLIP_FILES = ("left.mp4", "right.mp4", "rig.yaml", "labels.json")
+
+
 def make_clip(folder, frames, seed, fresh, own=True):
     """The clip to time: reused if ``folder`` holds one of ``frames`` frames and ``seed``, else synthesised there.
 
@@ -62,8 +66,14 @@ def make_clip(folder, frames, seed, fresh, own=True):
         except (OSError, ValueError):
             held = {}
         held = held if isinstance(held, dict) else {}
+        lacking = [name for name in CLIP_FILES if not (folder / name).is_file()]
         if not fresh and held.get("n_frames") == frames and held.get("seed") == seed:
-            return folder
+            if not lacking:
+                return folder
+            if not own:  # its labels match but the clip is not all there (it crashed on the missing rig.yaml)
+                print(f"bench_pipeline.py: error: --clip {folder} lacks {', '.join(lacking)}: pass --fresh to "
+                      "synthesise the clip over it", file=sys.stderr)
+                sys.exit(2)
     if not (own or fresh) and folder.is_dir() and any(folder.iterdir()):
         what = (f"a clip of {held.get('n_frames')} frames, seed {held.get('seed')}" if held else "other files")
         print(f"bench_pipeline.py: error: --clip {folder} holds {what}, not {frames} frames of seed {seed}: "
@@ -113,7 +123,8 @@ def bench(folder, detector, batch, render_frames, refine=0, right_check=True, st
     t0 = time.perf_counter()
     for x in angles:
         ren.render(x, rig, "left", palm)
-    t_render = (time.perf_counter() - t0) / max(render_frames, 1)
+    # no frame rendered, no figure (the empty loop's time read as a render cost)
+    t_render = (time.perf_counter() - t0) / render_frames if render_frames else None
     T = pipe.times
     return {
         "frames": n,
@@ -132,7 +143,7 @@ def bench(folder, detector, batch, render_frames, refine=0, right_check=True, st
             "stereo": 1000 * T.stereo / n,
             "psom": 1000 * T.psom / n,
             "refine": 1000 * T.refine / n,
-            "render": 1000 * t_render,
+            "render": None if t_render is None else 1000 * t_render,
             "process_wall": 1000 * t_process / n,
         },
     }
@@ -154,9 +165,11 @@ def main(argv=None):
     ap.add_argument("--fresh", action="store_true", help="synthesise the clip anew (over the --clip folder's clip)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    from tools._figures import require_range
+    from tools._figures import check_out_dir, require_range
 
-    require_range(ap, args, frames=(1, None), batch=(1, None), render_frames=(0, None), refine=(0, None))
+    require_range(ap, args, frames=(1, None), batch=(1, None), render_frames=(0, None), refine=(0, None),
+                  seed=(0, None))
+    check_out_dir(ap, args.clip, "--clip")
     if args.no_right_check and args.stereo != "template":  # as grefit process: the check is template stereo's
         ap.error(f"--no-right-check turns off --stereo template's right-view check; it does not apply with "
                  f"--stereo {args.stereo}")
@@ -174,7 +187,7 @@ def main(argv=None):
           f"{r['cpu_count']} CPUs")
     print(f"{'stage':<14}{'ms/frame':>10}")
     for k in ("decode", "detect", "stereo", "psom", "refine", "render"):
-        print(f"{k:<14}{ms[k]:>10.2f}")
+        print(f"{k:<14}{'—' if ms[k] is None else format(ms[k], '.2f'):>10}")
     print(f"{'process wall':<14}{ms['process_wall']:>10.2f}   ({r['process_fps']:.1f} pairs/s; decode alone "
           f"{r['decode_only_fps']:.1f} pairs/s; process/decode = {r['process_over_decode']:.2f})")
     return 0

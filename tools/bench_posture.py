@@ -65,7 +65,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from tools._figures import require_range
 
-    require_range(ap, args, n=(1, None), batch=(1, None))
+    require_range(ap, args, n=(1, None), batch=(1, None), seed=(0, None))
     rows = run(args.n, args.seed, args.batch)
     if args.json:
         print(json.dumps(rows, indent=2))

@@ -91,7 +91,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from tools._figures import require_range
 
-    require_range(ap, args, queries=(1, None), baseline_queries=(1, None))
+    require_range(ap, args, queries=(1, None), baseline_queries=(1, None), seed=(0, None))
     rng = np.random.default_rng(args.seed)
     out = {"cores": os.cpu_count()}
     for key, case in (("finger_7d", finger_case), ("arm_10d", arm_case)):

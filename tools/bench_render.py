@@ -34,7 +34,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from tools._figures import require_range
 
-    require_range(ap, args, views=(1, None))
+    require_range(ap, args, views=(1, None), seed=(0, None))
     rig, palm = default_rig(), default_palm_pose()
     t0 = time.perf_counter()
     ctx = gl_context()

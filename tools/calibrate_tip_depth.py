@@ -83,12 +83,16 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from tools._figures import refuse_existing, require_range
 
-    require_range(ap, args, n=(1, None), half=(2, None))  # TipStereo's smallest template
+    require_range(ap, args, n=(1, None), half=(2, None), seed=(0, None))  # half: TipStereo's smallest template
     path = ROOT / "data" / "stereo_calibration.json"
     if args.write:  # before the measurement: a refusal costs nothing
         refuse_existing(ap.prog, [path], args.force)
     options = {"half": args.half}
     x, y, (n_used, n_vis) = measure(args.n, args.seed, options)
+    if len(x) == 0:  # e.g. a template wider than the fingertips' neighbourhood: nothing to fit (an IndexError)
+        print(f"{ap.prog}: error: no tip of {n_vis} visible was measured with --half {args.half}; nothing to fit",
+              file=sys.stderr)
+        return 2
     k = fit_huber(x, y)
     res0, res1 = np.abs(y), np.abs(y - k * x)
     doc = {

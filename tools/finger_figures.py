@@ -31,7 +31,7 @@ from psom.robots import finger as F  # noqa: E402
 from psom.robots import finger_eval as E  # noqa: E402
 from psom.robots.finger_cli import MAX_N_RANGE, summarise  # noqa: E402
 from psom.robots.finger_plots import plot_backtransform, plot_error_vs_knots, plot_training_set  # noqa: E402
-from tools._figures import add_force, refuse_existing, require_range  # noqa: E402
+from tools._figures import add_force, check_out_dir, refuse_existing, require_range  # noqa: E402
 
 FIGURES = ("finger_fig7ab.png", "finger_fig7cde.png", "finger_fig83.png", "finger_fig83_grid.png")
 TABLE = "finger_compare.json"
@@ -167,8 +167,19 @@ def main(argv=None):
     add_force(ap, f"existing figures and {TABLE} in --out")
     args = ap.parse_args(argv)
     require_range(ap, args, max_n=MAX_N_RANGE, mlp_iter=(1, None))  # as psom finger --compare
+    check_out_dir(ap, args.out)
     outputs = list(FIGURES) + ([] if args.from_json else [TABLE])
     refuse_existing(ap.prog, [os.path.join(args.out, name) for name in outputs], args.force)
+    saved = None
+    if args.from_json:  # read before any figure is drawn: a bad file left two figures that blocked the rerun
+        try:
+            with open(args.from_json, encoding="utf-8") as f:
+                saved = json.load(f)
+            if not isinstance(saved, dict) or not isinstance(saved.get("rows"), list):
+                raise ValueError("no 'rows' list")
+        except (OSError, ValueError) as e:
+            ap.error(f"--from-json {args.from_json}: not a saved `psom finger --compare --json` table "
+                     f"({getattr(e, 'strerror', None) or e})")
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()
 
@@ -180,9 +191,8 @@ def main(argv=None):
                        title=f"10×10×10 grid set back-transformed by the 3×3×3 PSOM: mean error {row['mean_error_mm']:.2f} mm")
     print(f"Fig. 7a-e written ({time.perf_counter() - t0:.1f} s)")
 
-    if args.from_json:
-        with open(args.from_json, encoding="utf-8") as f:
-            data = json.load(f)
+    if saved is not None:
+        data = saved
         rows = data["rows"]
     else:
         rows = E.compare(args.max_n, progress=lambda msg: print(msg, flush=True), mlp_iter=args.mlp_iter)

@@ -33,12 +33,12 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "docs" / "reconstruction.png"))
     ap.add_argument("--cell", type=int, default=240, help="width of one image in the figure (px)")
     ap.add_argument("--seed", type=int, default=5)
-    from tools._figures import add_force, refuse_existing, require_range, save_image
+    from tools._figures import IMAGE_SUFFIXES, add_force, check_out_file, require_range, save_image
 
     add_force(ap, "an existing --out file")
     args = ap.parse_args(argv)
-    require_range(ap, args, cell=(16, None))
-    refuse_existing(ap.prog, [args.out], args.force)
+    require_range(ap, args, cell=(16, None), seed=(0, None))
+    check_out_file(ap, args.out, args.force, IMAGE_SUFFIXES)
 
     from grefit.detect.common import Detections
     from grefit.evaluation import render_pairs

@@ -37,7 +37,11 @@ def main(argv=None):
     p.add_argument("--out", default=DEFAULT_OUT, help="output JSON (default data/sample_postures.json)")
     p.add_argument("--force", action="store_true", help="replace an existing file that differs")
     args = p.parse_args(argv)
+    from tools._figures import check_out_file
+
+    check_out_file(p, args.out, True, (".json",))  # a folder or a file where a folder should be; --force below
     text = json.dumps(sample_postures(), indent=1) + "\n"
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     if os.path.exists(args.out):
         with open(args.out) as fh:
             if fh.read() == text:

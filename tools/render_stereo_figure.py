@@ -1,7 +1,7 @@
 """Render the README's stereo pair: docs/stereo_pair.png.
 
-Left and right views of the default rig side by side, the hand in a pinch-like
-posture slightly turned out of the fronto-parallel pose; each fingertip label
+Left and right views of the default rig side by side, the hand in the ``--gesture``
+posture (default point) slightly turned out of the fronto-parallel pose; each fingertip label
 is marked (green circle: visible in that view, red cross: covered).
 
 Usage: python tools/render_stereo_figure.py [--out docs/stereo_pair.png] [--gesture NAME] [--force]
@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from grefit.render import Renderer, RenderStyle  # noqa: E402
 from grefit.rig import PalmPose, default_palm_pose, default_rig  # noqa: E402
 from grefit.synth import GESTURES, render_stereo  # noqa: E402
-from tools._figures import add_force, refuse_existing, save_image  # noqa: E402
+from tools._figures import IMAGE_SUFFIXES, add_force, check_out_file, save_image  # noqa: E402
 
 
 def annotate(img, pixels, visible):
@@ -45,7 +45,7 @@ def main(argv=None):
     ap.add_argument("--gesture", default="point", choices=sorted(GESTURES))
     add_force(ap, "an existing --out file")
     args = ap.parse_args(argv)
-    refuse_existing(ap.prog, [args.out], args.force)
+    check_out_file(ap, args.out, args.force, IMAGE_SUFFIXES)
     rig, base = default_rig(), default_palm_pose()
     turn = cv2.Rodrigues(np.radians([12.0, -20.0, 0.0]))[0]  # about the hand's x and y axes
     palm = PalmPose(base.R @ turn, base.t + [0.0, 0.0, -0.02])

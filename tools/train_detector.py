@@ -38,25 +38,44 @@ def _summary(err):
     return {"val_mean_px": round(float(d.mean()), 3), "val_p95_px": round(float(np.percentile(d, 95)), 3)}
 
 
+def stage_plan(args, out):
+    """(stages to train, the stage weights already in ``out``, stages to start afresh); ValueError if they do not fit.
+
+    Checked by ``main`` before anything is rendered: an unknown stage was refused only after the data set.
+    """
+    import torch
+
+    from grefit.detect.cnn import split_state
+
+    path = os.path.join(out, "detector_cnn.pt")
+    stages = [s for s in args.stages.split(",") if s]
+    fresh = {s for s in args.fresh.split(",") if s}
+    for flag, names in (("--stages", stages), ("--fresh", fresh)):
+        unknown = sorted(set(names) - {"coarse", "mid", "fine"})
+        if unknown:
+            raise ValueError(f"unknown {flag} {unknown} (coarse, mid, fine)")
+    try:
+        have = split_state(torch.load(path, map_location="cpu", weights_only=True)) if os.path.exists(path) else {}
+    except Exception as e:  # noqa: BLE001 - torch's unpickler raises many kinds: say which file
+        if args.resume:
+            raise ValueError(f"--resume: {path} holds no CNN weights ({type(e).__name__})") from None
+        have = {}  # replaced (with --force) by the stages trained now; the check below names what they lack
+    missing = sorted({"coarse", "fine"} - set(stages) - set(have))
+    if missing:
+        raise ValueError(f"{path} has no {missing} stage weights: train them (--stages)")
+    if args.resume and not set(stages) - fresh <= set(have):
+        raise ValueError(f"--resume: {path} lacks some of the stages {stages}")
+    return stages, have, fresh
+
+
 def train_cnn(args, ds, train_idx, val_idx, out, report, log):
     """Stages coarse -> mid -> fine; each crop stage learns behind the previous stage's validation errors."""
     import torch
 
-    from grefit.detect.cnn import split_state
     from grefit.detect.train import COARSE_LR, CROP_LR, coarse_errors, fine_errors, train_coarse, train_fine
 
     path = os.path.join(out, "detector_cnn.pt")
-    stages = [s for s in args.stages.split(",") if s]
-    unknown = sorted(set(stages) - {"coarse", "mid", "fine"})
-    if unknown:
-        raise SystemExit(f"unknown --stages {unknown}")
-    have = split_state(torch.load(path, map_location="cpu", weights_only=True)) if os.path.exists(path) else {}
-    missing = sorted({"coarse", "fine"} - set(stages) - set(have))
-    if missing:
-        raise SystemExit(f"{path} has no {missing} stage weights: train them (--stages)")
-    fresh = {s for s in args.fresh.split(",") if s}
-    if args.resume and not set(stages) - fresh <= set(have):
-        raise SystemExit(f"--resume: {path} lacks some of the stages {stages}")
+    stages, have, fresh = stage_plan(args, out)
     nets = {}
     epochs = {"coarse": args.coarse_epochs, "mid": args.mid_epochs, "fine": args.fine_epochs}
     pool = None
@@ -142,8 +161,15 @@ def main(argv=None):
                     help="multiply every stage's peak learning rate (default 1; below 1 for a gentler "
                          "--resume cycle)")
     args = ap.parse_args(argv)
+    from tools._figures import check_out_dir, require_range
+
+    # each of these ended in a traceback, some after the whole data set was rendered
+    require_range(ap, args, n=(3, None), seed=(0, None), threads=(1, None))  # n: 2 validation images and one more
     if not args.lr_scale > 0:
         ap.error(f"--lr-scale must be > 0, got {args.lr_scale}")
+    if not 0.0 <= args.right_fraction <= 1.0:  # before --out is made
+        ap.error(f"--right-fraction must lie in [0, 1], got {args.right_fraction}")
+    check_out_dir(ap, args.out)
 
     import torch
 
@@ -153,6 +179,11 @@ def main(argv=None):
 
     out = args.out or DATA_DIR
     _check_overwrite(ap, args, out)
+    if args.only in ("all", "cnn"):
+        try:
+            stage_plan(args, out)
+        except ValueError as e:
+            ap.error(str(e))
     os.makedirs(out, exist_ok=True)
     t_start = time.time()
 
@@ -165,8 +196,6 @@ def main(argv=None):
         with open(report_path) as f:
             report = json.load(f)
     report.update({"n": args.n, "seed": args.seed, "threads": args.threads, "right_fraction": args.right_fraction})
-    if not 0.0 <= args.right_fraction <= 1.0:
-        ap.error(f"--right-fraction must lie in [0, 1], got {args.right_fraction}")
     from grefit.detect.data import SceneSampler
 
     t0 = time.time()

@@ -65,7 +65,8 @@ def test_failed_write_keeps_the_old_figure(tmp_path, load_tool):
 def _fake_clip(folder, n_frames, seed):
     folder.mkdir()
     (folder / "labels.json").write_text(json.dumps({"n_frames": n_frames, "seed": seed}))
-    (folder / "left.mp4").write_bytes(b"mine")
+    for name in ("left.mp4", "right.mp4", "rig.yaml"):
+        (folder / name).write_bytes(b"mine")
 
 
 def test_bench_pipeline_never_writes_over_a_users_clip(tmp_path, capsys, load_tool):
@@ -151,3 +152,83 @@ def test_finger_figures_refresh_the_readme_copy_of_the_tables(tmp_path, load_too
     assert mod.main(["--out", str(other), "--from-json", str(ROOT / "docs" / "finger_compare.json")]) == 0
     assert "stale tables" not in (other / "finger.md").read_text()
     assert (tmp_path / "README.md").read_text() == "# title\n" + stale
+
+
+SEEDED = ["bench_psom", "bench_render", "bench_posture", "bench_search_far", "calibrate_tip_depth", "detection_figure",
+          "make_reconstruction_figure", "pipeline_error_figure", "bench_pipeline", "train_detector"]
+
+
+@pytest.mark.parametrize("tool", SEEDED)
+def test_a_negative_seed_is_a_usage_error(tmp_path, capsys, load_tool, tool):
+    # numpy's "expected non-negative integer" came out as a traceback in eight of them
+    argv = ["--seed", "-1"]
+    if tool in ("detection_figure", "make_reconstruction_figure", "pipeline_error_figure", "train_detector"):
+        argv += ["--out", str(tmp_path / ("x.png" if "figure" in tool else "w"))]
+    if tool == "bench_pipeline":
+        argv += ["--clip", str(tmp_path / "clip")]
+    with pytest.raises(SystemExit) as e:
+        load_tool(tool).main(argv)
+    assert e.value.code == 2 and "error: --seed must be at least 0, got -1" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("tool", ["detection_figure", "pipeline_error_figure", "render_stereo_figure",
+                                  "make_reconstruction_figure", "make_sample_postures"])
+@pytest.mark.parametrize("case", ["folder", "suffix", "parent_is_a_file"])
+def test_an_output_file_the_writer_cannot_make_is_refused_before_the_work(tmp_path, capsys, load_tool, tool, case):
+    # each ended in a traceback after the whole run (matplotlib naming its temporary's random suffix)
+    (tmp_path / "a_folder.png").mkdir()
+    (tmp_path / "a_file").write_text("mine")
+    ok = ".json" if tool == "make_sample_postures" else ".png"
+    out = {"folder": tmp_path / "a_folder.png", "suffix": tmp_path / "figure.xyz",
+           "parent_is_a_file": tmp_path / "a_file" / f"x{ok}"}[case]
+    if case == "folder" and tool == "make_sample_postures":
+        out = tmp_path / "a_folder.png"
+    with pytest.raises(SystemExit) as e:
+        load_tool(tool).main(["--out", str(out), "--force"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "Traceback" not in err and "error: --out" in err.strip().splitlines()[-1], err
+    assert {"folder": "is a folder", "suffix": "must end in", "parent_is_a_file": "is a file, not a folder"}[case] in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "a_folder.png"]
+
+
+@pytest.mark.parametrize("tool, argv", [
+    ("arm_figures", ["--out"]), ("finger_figures", ["--out"]), ("train_detector", ["--out"]),
+    ("bench_pipeline", ["--clip"]),
+])
+def test_an_output_folder_that_is_a_file_is_a_usage_error(tmp_path, capsys, load_tool, tool, argv):
+    (tmp_path / "a_file").write_text("mine")
+    with pytest.raises(SystemExit) as e:
+        load_tool(tool).main(argv + [str(tmp_path / "a_file")])
+    assert e.value.code == 2 and "exists and is not a folder" in capsys.readouterr().err
+    assert (tmp_path / "a_file").read_text() == "mine"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--n", "0"], "--n must be at least 3"), (["--threads", "0"], "--threads must be at least 1"),
+    (["--stages", "bogus"], "unknown --stages ['bogus']"), (["--fresh", "coarse,x"], "unknown --fresh ['x']"),
+    (["--right-fraction", "2"], "--right-fraction must lie in [0, 1]"),
+])
+def test_train_detector_checks_its_options_before_rendering(tmp_path, capsys, load_tool, argv, message):
+    # they came out as tracebacks, the stages only after the data set was rendered, the fraction after --out was made
+    with pytest.raises(SystemExit) as e:
+        load_tool("train_detector").main(argv + ["--out", str(tmp_path / "w"), "--cache", str(tmp_path / "cache")])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+def test_finger_figures_reads_its_table_before_drawing(tmp_path, capsys, load_tool):
+    # a missing or broken --from-json left two figures behind, which then blocked the rerun
+    (tmp_path / "broken.json").write_text("")
+    for table in (tmp_path / "missing.json", tmp_path / "broken.json"):
+        with pytest.raises(SystemExit) as e:
+            load_tool("finger_figures").main(["--out", str(tmp_path / "out"), "--from-json", str(table)])
+        assert e.value.code == 2 and "not a saved `psom finger --compare --json` table" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_bench_pipeline_refuses_a_clip_folder_with_labels_alone(tmp_path, capsys, load_tool):
+    (tmp_path / "labels.json").write_text(json.dumps({"n_frames": 20, "seed": 3}))
+    with pytest.raises(SystemExit) as e:
+        load_tool("bench_pipeline").main(["--frames", "20", "--clip", str(tmp_path)])
+    assert e.value.code == 2 and "lacks left.mp4, right.mp4, rig.yaml" in capsys.readouterr().err

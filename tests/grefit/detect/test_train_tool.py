@@ -25,14 +25,17 @@ def test_resume_replaces_the_weights_only_with_force(tmp_path, capsys, load_tool
     def reached(*a, **k):
         raise Reached
 
+    from grefit.detect.cnn import DEFAULT_WEIGHTS
+
     tool = load_tool("train_detector")
-    (tmp_path / "detector_cnn.pt").write_bytes(b"mine")
+    mine = open(DEFAULT_WEIGHTS, "rb").read()  # weights --resume can start from
+    (tmp_path / "detector_cnn.pt").write_bytes(mine)
     argv = ["--n", "4", "--only", "cnn", "--resume", "--out", str(tmp_path), "--cache", str(tmp_path / "cache")]
     with pytest.raises(SystemExit) as e:
         tool.main(argv)
     err = capsys.readouterr().err
     assert e.value.code == 2 and "--resume trains" in err and "add --force" in err, err
-    assert (tmp_path / "detector_cnn.pt").read_bytes() == b"mine"
+    assert (tmp_path / "detector_cnn.pt").read_bytes() == mine
     monkeypatch.setattr(data, "render_dataset", reached)  # past the check, the work would start here
     with pytest.raises(Reached):
         tool.main(argv + ["--force"])
@@ -54,3 +57,12 @@ def test_the_same_seed_trains_the_same_bytes(tmp_path, load_tool):
         torch.set_num_threads(threads)
     for name in ("detector_cnn.pt", "detector_llm.npz"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+def test_resume_from_a_file_that_holds_no_weights_is_refused_before_rendering(tmp_path, capsys, load_tool):
+    (tmp_path / "detector_cnn.pt").write_bytes(b"mine")
+    with pytest.raises(SystemExit) as e:
+        load_tool("train_detector").main(["--n", "4", "--only", "cnn", "--resume", "--force", "--out", str(tmp_path),
+                                          "--cache", str(tmp_path / "cache")])
+    assert e.value.code == 2 and "holds no CNN weights" in capsys.readouterr().err
+    assert not (tmp_path / "cache").exists()
