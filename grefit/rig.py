@@ -362,6 +362,9 @@ class StereoRig:
                     fs.write(name, getattr(rect, name))
             finally:
                 fs.release()
+            # FileStorage fails silently (a full disk left an empty rig file, renamed into place)
+            if "\nQ: !!opencv-matrix" not in Path(tmp).read_text(errors="replace"):  # the last field is not there
+                raise OSError(f"could not write {path} (is the disk full?)")
 
         atomic_write(path, write)
 

@@ -65,8 +65,22 @@ class VideoSink:
         self.n_frames += 1
 
     def close(self):
-        """Finish the file and move it into place."""
+        """Finish the file and move it into place; OSError (the partial file removed) if it came out unreadable.
+
+        OpenCV's writer does not report a failed write: on a full disk (or
+        past a file-size limit) the truncated file, lacking its index, was
+        renamed into place and the command said it had written the frames.
+        """
         self._writer.release()
+        cap = cv2.VideoCapture(self._tmp, cv2.CAP_FFMPEG) if self.n_frames else None
+        try:
+            frames = 0 if cap is None or not cap.isOpened() else int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        finally:
+            if cap is not None:
+                cap.release()
+        if self.n_frames and frames <= 0:  # (an empty video is one OpenCV cannot open either)
+            os.unlink(self._tmp)
+            raise OSError(f"could not write {self.path}: the video came out unreadable (is the disk full?)")
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(self._tmp, 0o666 & ~umask)

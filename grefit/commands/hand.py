@@ -55,7 +55,11 @@ def _export(args, hand):
     if not path.parent.is_dir():
         raise UsageError(f"folder does not exist: {path.parent}")
     check_writable([path], args.force)
-    export_mesh(path, GESTURES[gesture], hand=hand)
+    try:
+        export_mesh(path, GESTURES[gesture], hand=hand)
+    except OSError as e:  # a full disk or a folder that takes no files: written atomically, so nothing is left
+        why = e.strerror or str(e)  # psom's atomic write already names the path
+        raise UsageError(why if why.startswith("cannot write") else f"cannot write {path}: {why}") from None
 
 
 def _gesture(name):

@@ -107,7 +107,6 @@ def run(args):
                 labels.append(label_to_json(label, frame=i))
     except OSError as e:
         raise UsageError(f"cannot write the videos: {e}") from None
-    rig.save(out / "rig.yaml")
     doc = {
         "format": "grefit-labels-1",
         "n_frames": len(labels),
@@ -123,6 +122,12 @@ def run(args):
         "frames": labels,
     }
     text = json.dumps(doc, separators=(",", ":"))
-    atomic_write(out / "labels.json", lambda tmp: Path(tmp).write_text(text))
+    try:  # a full disk: one line, not a traceback (the videos stay; with --force, the old labels are not kept beside them)
+        rig.save(out / "rig.yaml")
+        atomic_write(out / "labels.json", lambda tmp: Path(tmp).write_text(text))
+    except OSError as e:
+        for name in ("left.mp4", "right.mp4"):
+            (out / name).unlink(missing_ok=True)
+        raise UsageError(f"cannot write the clip: {e.strerror or e}") from None
     print(f"wrote {len(labels)} frames to {out}/ ({', '.join(OUTPUTS)})")
     return 0

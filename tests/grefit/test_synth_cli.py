@@ -198,3 +198,45 @@ def test_postures_that_look_like_radians_are_noted(tmp_path, capsys, command):
         assert main([command, *args, "--postures", str(p), "--quiet"]) == 0
         err = capsys.readouterr().err
         assert (f"{p}: every angle lies within" in err and "radians" in err) == noted, err
+
+
+def _limited(argv, limit_bytes):
+    """Run ``grefit argv`` in a child whose files may not grow past ``limit_bytes`` (a disk that fills up)."""
+    import resource
+    import subprocess
+    import sys
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return subprocess.run([sys.executable, "-m", "grefit.cli", *argv], capture_output=True, text=True, preexec_fn=limit,
+                          timeout=300)
+
+
+def test_a_disk_that_fills_up_is_a_one_line_error_and_leaves_no_broken_files(tmp_path):
+    # OpenCV's writers fail silently: synth said "wrote 10 frames" over truncated, unreadable videos (and an
+    # empty rig file); hand --export and the labels were tracebacks
+    r = _limited(["synth", str(tmp_path / "clip"), "--frames", "10", "--quiet"], 20_000)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "came out unreadable" in r.stderr, r.stderr
+    assert not [p.name for p in (tmp_path / "clip").iterdir() if not p.name.startswith(".")]
+    r = _limited(["hand", "--export", str(tmp_path / "hand.glb")], 50_000)
+    assert r.returncode == 2 and r.stderr.startswith("grefit hand: error: cannot write") and r.stderr.count("\n") == 1
+    assert not (tmp_path / "hand.glb").exists()
+
+
+def test_a_rig_file_that_could_not_be_written_whole_is_an_os_error(tmp_path, monkeypatch):
+    import cv2 as cv
+
+    class Silent:  # a FileStorage that writes nothing, as OpenCV's does on a full disk
+        def __init__(self, *a):
+            pass
+
+        def __getattr__(self, name):
+            return lambda *a, **k: None
+
+    rig = default_rig()
+    rig.rectify()
+    monkeypatch.setattr(cv, "FileStorage", Silent)
+    with pytest.raises(OSError, match="could not write"):
+        rig.save(tmp_path / "rig.yaml")
+    assert not (tmp_path / "rig.yaml").exists()
