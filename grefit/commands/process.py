@@ -484,8 +484,12 @@ def run(args):
             vid = ckpt.dir / VIDEO
             if not vid.exists():
                 t0 = time.perf_counter()
-                render_video(vid, args.left, args.side_by_side, all_rows, rig, palm, reader.fps, progress=not args.quiet,
-                             hand=hand)
+                try:  # a full disk: one line; the checkpoint keeps the results for a rerun
+                    render_video(vid, args.left, args.side_by_side, all_rows, rig, palm, reader.fps,
+                                 progress=not args.quiet, hand=hand)
+                except OSError as e:
+                    raise UsageError(f"cannot write the reconstruction: {e.strerror or e} "
+                                     f"(the results are kept in {ckpt.dir})") from None
                 times["render_s"] = time.perf_counter() - t0
             extra.append((vid, VIDEO))
         summary = build_summary(args, key, all_rows, times, reader, hand)
