@@ -68,14 +68,17 @@ def stage_plan(args, out):
     return stages, have, fresh
 
 
-def train_cnn(args, ds, train_idx, val_idx, out, report, log):
-    """Stages coarse -> mid -> fine; each crop stage learns behind the previous stage's validation errors."""
+def train_cnn(args, ds, train_idx, val_idx, out, report, log, plan):
+    """Stages coarse -> mid -> fine; each crop stage learns behind the previous stage's validation errors.
+
+    ``plan``: :func:`stage_plan`'s answer, made before the data set was rendered.
+    """
     import torch
 
     from grefit.detect.train import COARSE_LR, CROP_LR, coarse_errors, fine_errors, train_coarse, train_fine
 
     path = os.path.join(out, "detector_cnn.pt")
-    stages, have, fresh = stage_plan(args, out)
+    stages, have, fresh = plan
     nets = {}
     epochs = {"coarse": args.coarse_epochs, "mid": args.mid_epochs, "fine": args.fine_epochs}
     pool = None
@@ -179,9 +182,10 @@ def main(argv=None):
 
     out = args.out or DATA_DIR
     _check_overwrite(ap, args, out)
+    plan = None
     if args.only in ("all", "cnn"):
         try:
-            stage_plan(args, out)
+            plan = stage_plan(args, out)
         except ValueError as e:
             ap.error(str(e))
     os.makedirs(out, exist_ok=True)
@@ -223,7 +227,7 @@ def main(argv=None):
     train_idx, val_idx = np.sort(idx[n_val:]), np.sort(idx[:n_val])
 
     if args.only in ("all", "cnn"):
-        train_cnn(args, ds, train_idx, val_idx, out, report, log)
+        train_cnn(args, ds, train_idx, val_idx, out, report, log, plan)
 
     if args.only in ("all", "llm"):
         from grefit.detect.hierarchy import train_llm_detector
