@@ -117,14 +117,15 @@ class SOM:
         # 59 times in 60); a narrow one (one node) keeps it: PCA starts are trained with both
         widths = [s0] if self.sigma is not None or self.init != "pca" or s0 <= 1.0 else [s0, 1.0]
         best = None
-        for W, width in [(W, width) for W in self._initials(X, shape, grid) for width in widths]:
-            W = self._train(X, W, d2_grid, width, s1)
-            qe = float(np.mean(np.sqrt(((X - W[self._bmu(X, W)]) ** 2).sum(-1))))
-            # ties (float noise between equal maps) keep the earlier pairing; the
-            # margin is relative, an absolute 1e-12 swallowed real differences
-            # of data in small units (nanometres as metres)
-            if best is None or qe < best[1] * (1.0 - 1e-12):
-                best = (W, qe)
+        for start in self._initials(X, shape, grid):
+            for width in widths:
+                W = self._train(X, start, d2_grid, width, s1)
+                qe = float(np.mean(np.sqrt(((X - W[self._bmu(X, W)]) ** 2).sum(-1))))
+                # ties (float noise between equal maps) keep the earlier pairing; the
+                # margin is relative, an absolute 1e-12 swallowed real differences
+                # of data in small units (nanometres as metres)
+                if best is None or qe < best[1] * (1.0 - 1e-12):
+                    best = (W, qe)
         W, qe = best
         self.weights_ = W.reshape(tuple(shape) + (X.shape[1],))
         self.quantization_error_ = qe
@@ -159,23 +160,21 @@ class SOM:
         alike = k >= 2 and bool(np.any(std[1:k] > std[:k - 1] / DEGENERATE_SPREAD))
         if alike:
             turn = np.random.default_rng(0)
-            for _ in range(int(self.n_rotations)):
+            for _ in range(self.n_rotations):
                 q, r = np.linalg.qr(turn.normal(size=(k, k)))
                 frames.append(q * np.sign(np.diag(r)))
+        # the grid's node coordinates in [-1, 1], (nodes, k), for each distinct pairing of grid axes with principal
+        # axes: the longest grid axis along the first principal axis first
+        pairings, seen = [], set()
+        for order in itertools.permutations(axes):
+            sizes = tuple(shape[i] for i in order)
+            if sizes in seen:  # swapping two grid axes of one length gives the same map
+                continue
+            seen.add(sizes)
+            pairings.append(np.stack([equidistant_nodes(shape[i], -1.0, 1.0)[grid[:, i].astype(int)] for i in order],
+                                     axis=1))
         spread = 1.7 * std[:k, None] * Vt[:k]  # (k, d): the grid's half-extent along each principal axis
-        starts = []
-        for frame in frames:
-            seen = set()
-            # the longest grid axis along the first principal axis first, then the other pairings
-            for order in itertools.permutations(axes):
-                sizes = tuple(shape[i] for i in order)
-                if sizes in seen:  # swapping two grid axes of one length gives the same map
-                    continue
-                seen.add(sizes)
-                coord = np.stack([equidistant_nodes(shape[i], -1.0, 1.0)[grid[:, i].astype(int)] for i in order],
-                                 axis=1)  # (nodes, k)
-                starts.append(mean + (coord @ frame.T) @ spread)
-        return starts
+        return [mean + (coord @ frame.T) @ spread for frame in frames for coord in pairings]
 
     @staticmethod
     def _bmu(X, W):
