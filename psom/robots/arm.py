@@ -759,10 +759,11 @@ def experiment(modes=MODES, schedules=SCHEDULES, n_points=120, joint=4, angle_de
     # (5 GB for --points 3000)
     unreachable, optima = [], {m: [] for m, g in goals.items() if g is not None}
     for i in range(0, len(path), OPTIMUM_CHUNK):
-        solutions = self_motion(path[i:i + OPTIMUM_CHUNK])
+        chunk = path[i:i + OPTIMUM_CHUNK]
+        solutions = self_motion(chunk)
         unreachable.append(np.all(np.isnan(solutions[..., 0]), axis=1))
         for m in optima:
-            optima[m].append(goal_optimum(None, goals[m], solutions=solutions))
+            optima[m].append(goal_optimum(chunk, goals[m], solutions=solutions))
     optima = {m: np.concatenate(v) for m, v in optima.items()}
     # every mode would report metres of error on a path the arm cannot reach, and a NaN optimum
     out = np.flatnonzero(np.concatenate(unreachable))
