@@ -8,9 +8,24 @@ Both load their committed weights from ``data/`` (``load(path=None)``) and
 answer ``detect(images)`` with :class:`Detections`.
 """
 
-from .cnn import CNNDetector
-from .common import Detections
-from .hierarchy import LLMDetector
-from .llm import LocalLinearMap
+import importlib
 
 __all__ = ["CNNDetector", "LLMDetector", "Detections", "LocalLinearMap"]
+
+# name -> submodule; imported on first use (PEP 562), since the CNN's module
+# loads torch (about 2 s): every grefit command reads its defaults from
+# grefit.detect while building its argument parser
+_SUBMODULE = {"CNNDetector": ".cnn", "Detections": ".common", "LLMDetector": ".hierarchy",
+              "LocalLinearMap": ".llm"}
+
+
+def __getattr__(name):
+    if name not in _SUBMODULE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_SUBMODULE[name], __name__), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

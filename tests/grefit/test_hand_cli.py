@@ -48,3 +48,19 @@ def test_hand_unknown_gesture_is_refused_without_export_too(capsys):
     assert main(["hand", "--gesture", "fsit"]) == 2
     err = capsys.readouterr().err
     assert "unknown gesture 'fsit'" in err and len(err.strip().splitlines()) == 1
+
+
+def test_commands_without_a_detector_do_not_load_torch():
+    # every command's parser is built on each call: detect-eval's defaults once imported torch
+    # (about 2 s before `grefit hand` answered, and a Ctrl-C then printed torch's traceback)
+    import subprocess
+    import sys
+
+    code = ("import sys, grefit.cli\n"
+            "assert grefit.cli.main(['hand', '--json']) == 0\n"
+            "import grefit.detect\n"
+            "assert 'torch' not in sys.modules, 'torch was imported'\n"
+            "assert grefit.detect.Detections.__module__ == 'grefit.detect.common'\n"
+            "assert 'torch' not in sys.modules\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
