@@ -11,8 +11,10 @@ import argparse
 import importlib
 import math
 import os
+import signal
 import sys
 import tempfile
+import threading
 
 
 class UsageError(Exception):
@@ -93,14 +95,53 @@ def build_parser(prog, description, commands, parser_class=argparse.ArgumentPars
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread: the commands clean up as they do for Ctrl-C.
+
+    Python's default for SIGTERM ends the process at once, so the hidden
+    temporaries of an atomic write stayed behind and ``grefit process`` kept
+    no checkpoint of its last chunk.
+    """
+
+
+def _catch_sigterm():
+    """Turn SIGTERM into :class:`Terminated` for this process; return a function that restores the old handler.
+
+    Only where SIGTERM has its default action (a handler the user or a host
+    program installed is left alone) and only in the main thread.  A child
+    process that inherits the handler (a fork) takes the default action.
+    """
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGTERM) != signal.SIG_DFL:
+        return lambda: None
+    pid = os.getpid()
+
+    def handler(signum, frame):
+        if os.getpid() != pid:  # a forked worker: end as the default would
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGTERM)
+            return
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, handler)
+    return lambda: signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def run_main(parser, argv=None):
-    """Parse ``argv`` and run the chosen command; return its exit status."""
+    """Parse ``argv`` and run the chosen command; return its exit status.
+
+    Ctrl-C gives "interrupted" and status 130, SIGTERM "terminated" and 143
+    (the shells' 128 + signal number), each after the command's clean-up.
+    """
     args = parser.parse_args(argv)
+    restore = _catch_sigterm()
     try:
         return int(args._run(args) or 0)
     except UsageError as e:
         print(f"{parser.prog} {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        return 128 + int(signal.SIGTERM)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
@@ -111,3 +152,5 @@ def run_main(parser, argv=None):
         except OSError:
             pass
         return 0
+    finally:
+        restore()

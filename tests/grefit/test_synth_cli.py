@@ -240,3 +240,24 @@ def test_a_rig_file_that_could_not_be_written_whole_is_an_os_error(tmp_path, mon
     with pytest.raises(OSError, match="could not write"):
         rig.save(tmp_path / "rig.yaml")
     assert not (tmp_path / "rig.yaml").exists()
+
+
+def test_sigterm_during_synth_leaves_no_temporaries(tmp_path):
+    # SIGTERM (a job scheduler's stop) left the hidden temporary videos; Ctrl-C already removed them
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "clip"
+    child = subprocess.Popen([sys.executable, "-m", "grefit.cli", "synth", str(out), "--frames", "2000", "--quiet"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out.exists() and any(p.name.startswith(".") for p in out.iterdir())):
+        assert child.poll() is None and time.monotonic() < deadline, "synth ended before writing"
+        time.sleep(0.05)
+    time.sleep(0.5)  # frames going into the temporaries
+    child.send_signal(signal.SIGTERM)
+    err = child.communicate(timeout=60)[1]
+    assert child.returncode == 143 and err.strip().splitlines()[-1] == "terminated", err[-2000:]
+    assert not out.exists() or [p.name for p in out.iterdir()] == []
