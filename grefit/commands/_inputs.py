@@ -49,6 +49,18 @@ def hand_from_args(args):
 MAX_IMAGE_SIDE = 16384
 
 
+#: the frame rates the commands write: OpenCV's mp4v writer fails to open at 0.001 frames/s and below
+FPS_RANGE = (0.01, 1000.0)
+
+
+def check_fps(fps):
+    """UsageError unless ``fps`` (``--fps``) lies in :data:`FPS_RANGE`; checked before any work is done."""
+    lo, hi = FPS_RANGE
+    if not (lo <= fps <= hi):  # also refuses nan
+        raise UsageError(f"--fps must lie in [{lo:g}, {hi:g}], got {fps:g}")
+    return fps
+
+
 def check_mode_options(args):
     """``--refine``, ``--stereo`` and ``--no-right-check`` against ``--mono`` and each other (process, evaluate).
 

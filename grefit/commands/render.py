@@ -45,10 +45,9 @@ def run(args):
 
     from ..render import Renderer, RenderError
     from ..video import VideoSink
-    from ._inputs import check_writable, load_angles_csv, load_palm_pose, load_rig
+    from ._inputs import check_fps, check_writable, load_angles_csv, load_palm_pose, load_rig
 
-    if not (0 < args.fps <= 1000):
-        raise UsageError(f"--fps must lie in (0, 1000], got {args.fps:g}")
+    check_fps(args.fps)
     hand = hand_from_args(args)
     out = Path(args.out)
     if out.suffix.lower() != ".mp4":

@@ -68,12 +68,11 @@ def run(args):
     from ..rig import atomic_write
     from ..synth import label_to_json, render_stereo
     from ..video import VideoSink
-    from ._inputs import check_writable, load_palm_pose, load_rig, make_out_dir, note_radians
+    from ._inputs import check_fps, check_writable, load_palm_pose, load_rig, make_out_dir, note_radians
 
     check_seed(args.seed)
     hand = hand_from_args(args)
-    if not (0 < args.fps <= 1000):
-        raise UsageError(f"--fps must lie in (0, 1000], got {args.fps:g}")
+    check_fps(args.fps)
     for option, v in (("--noise", args.noise), ("--blur", args.blur)):  # nan / inf were RenderStyle's traceback
         if not (np.isfinite(v) and v >= 0):
             raise UsageError(f"{option} must be a finite number >= 0, got {v:g}")

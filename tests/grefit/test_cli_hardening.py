@@ -155,6 +155,19 @@ def test_render_pads_an_odd_size_and_checks_fps(tmp_path, capsys):
     rc, cap = run(["render", str(csv), "--out", str(tmp_path / "fast.mp4"), "--fps", "1e9"], capsys)
     assert rc == 2 and one_line_error(cap, "render") and "--fps" in cap.err, cap.err
     assert not (tmp_path / "fast.mp4").exists()
+    # 0.001 frames/s passed the check and failed at the writer, after the frames were rendered
+    for fps in ("0.001", "nan"):
+        rc, cap = run(["render", str(csv), "--out", str(tmp_path / "slow.mp4"), "--fps", fps], capsys)
+        assert rc == 2 and one_line_error(cap, "render") and "--fps must lie in [0.01, 1000]" in cap.err, cap.err
+    assert run(["render", str(csv), "--out", str(tmp_path / "slow.mp4"), "--fps", "0.01"], capsys)[0] == 0
+
+
+def test_synth_refuses_a_frame_rate_the_writer_cannot_open(tmp_path, capsys):
+    # 0.001 frames/s failed at the video writer and left the empty folder synth had made
+    out = tmp_path / "clip"
+    rc, cap = run(["synth", str(out), "--frames", "2", "--fps", "0.001"], capsys)
+    assert rc == 2 and one_line_error(cap, "synth") and "--fps must lie in [0.01, 1000]" in cap.err, cap.err
+    assert not out.exists()
 
 
 # -- synth --frames beside --postures -----------------------------------------------------
