@@ -36,10 +36,10 @@ def hand_from_args(args):
     L = float(getattr(args, "hand_length", DEFAULT_HAND_LENGTH_MM))
     lo, hi = HAND_LENGTH_RANGE_MM
     if not np.isfinite(L) or L <= 0:
-        raise UsageError(f"--hand-length must be a finite, positive number of millimetres, got {L:g}")
+        raise UsageError(f"--hand-length must be a finite, positive number of millimetres, got {L!r}")
     if not lo <= L <= hi:
         raise UsageError(f"--hand-length must lie in {lo:g}..{hi:g} mm (wrist crease to the middle fingertip), "
-                         f"got {L:g}")
+                         f"got {L!r}")
     return HandModel(L)
 
 
@@ -57,7 +57,7 @@ def check_fps(fps):
     """UsageError unless ``fps`` (``--fps``) lies in :data:`FPS_RANGE`; checked before any work is done."""
     lo, hi = FPS_RANGE
     if not (lo <= fps <= hi):  # also refuses nan
-        raise UsageError(f"--fps must lie in [{lo:g}, {hi:g}], got {fps:g}")
+        raise UsageError(f"--fps must lie in [{lo:g}, {hi:g}], got {fps!r}")
     return fps
 
 

@@ -75,7 +75,7 @@ def run(args):
     check_fps(args.fps)
     for option, v in (("--noise", args.noise), ("--blur", args.blur)):  # nan / inf were RenderStyle's traceback
         if not (np.isfinite(v) and v >= 0):
-            raise UsageError(f"{option} must be a finite number >= 0, got {v:g}")
+            raise UsageError(f"{option} must be a finite number >= 0, got {v!r}")
     out = Path(args.out_dir)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a folder")

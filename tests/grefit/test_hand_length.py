@@ -225,3 +225,9 @@ def test_render_draws_the_hand_of_the_given_length(tmp_path, capsys, hand_spy):
     skin = {L: int((np.abs(f.astype(int) - np.median(f.reshape(-1, 3), axis=0)).sum(axis=2) > 60).sum())
             for L, f in frames.items()}
     assert skin["240"] > 1.3 * skin["185"]  # a longer hand covers more of the view
+
+
+def test_a_refused_hand_length_is_quoted_unrounded(capsys):
+    # "got 300" for 300.0001, which looked like a value inside the range
+    rc, cap = run(["hand", "--json", "--hand-length", "300.0001"], capsys)
+    assert rc == 2 and "got 300.0001" in cap.err, cap.err
