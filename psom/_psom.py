@@ -644,7 +644,10 @@ class LocalPSOM(PSOM):
     window : int >= 2
         Nodes per axis of the sub-grid (at most the grid's size per axis).
     max_shifts : int
-        How often the window may move per trial.
+        How often the window may move per trial.  Where the moves run out
+        with ``s*`` held on the border of its window's region while the
+        manifold still falls beyond it, the answer is not a minimum and is
+        flagged ``converged=False`` (its cost may still be small).
     """
 
     # per-query windows: the vectorised search only (the compiled one would search the whole grid)
@@ -735,6 +738,9 @@ class LocalPSOM(PSOM):
             todo = todo[moved & ~back]
             if todo.size == 0:
                 break
+        # the windows still moving when max_shifts ran out (not a ping-pong, which ends the loop early)
+        spent = np.zeros(B, bool)
+        spent[todo] = True
         # A search that ended with its window still moving (ping-pong between
         # two cells, or max_shifts spent) found s* outside the region its
         # window serves, so manifold(s*) -- the next window's -- is not what
@@ -758,8 +764,64 @@ class LocalPSOM(PSOM):
             better = c2 < c1
             s[:, off], cost[off], conv[off] = np.where(better, s2, s1), np.where(better, c2, c1), np.where(better, v2, v1)
             n_iter[off] += n1 + n2
+            # Where the moves ran out, an answer held on its region's border with the cost still falling
+            # across it is no minimum, though its cost can be under the restart threshold: not converged.
+            # (After a ping-pong the two pieces of the manifold meet in a minimum on their border: it is one.)
+            conv[off] &= ~(spent[off] & self._held_on_region_border(
+                np.where(better[:, None], at[off], used[off]), cols, s[:, off], x[:, off], p_off, lo, hi))
         # every s* now lies in the region of the window its cost was taken on: cost describes manifold(s*)
         return s, cost, conv, n_iter
+
+    def _held_on_region_border(self, wins, cols, s, x, p, lo, hi):
+        """(b,) bool: ``s`` (m, b) lies on a border of its window's region, inside the search box, with the
+        cost still falling across it, on this window's piece of the manifold and on the neighbour's.
+
+        The pieces of neighbouring windows need not meet (odd windows jump at
+        their borders): where the neighbour's piece pulls back, or starts
+        higher, the border holds a minimum of the manifold.  The threshold on
+        the pull is the one :meth:`PSOM.complete` uses for a best match held
+        on the box.
+        """
+        rlo, rhi = (r.T for r in self._window_region(wins))
+        span = (self._a_hi - self._a_lo)[:, None]
+        scale = (p * self._var[cols][:, None]).sum(0) + 1e-300
+        pull = 1e-6 * scale / span
+        eps = 1e-9 * span
+
+        def piece(w_starts, q):  # cost, J^T P r (m, .) and J^T P J (., m, m) at s[:, q] in windows w_starts
+            w, J = self._window_evaluator(w_starts, cols)(s[:, q], np.arange(q.size))
+            r, pq = w - x[:, q], p[:, q]
+            return (pq * r * r).sum(0), (J * (pq * r)[None]).sum(1), np.einsum("ikb,jkb->bij", J * pq[None], J)
+
+        def lower_along(q, way):  # the manifold itself (any window) is lower somewhere on s + t way
+            found = np.zeros(q.size, bool)
+            for t in (1.0, 0.3, 0.1, 1e-2, 1e-3, 1e-4, 1e-6):
+                sp = np.clip(s[:, q] + t * way, lo[:, None], hi[:, None])
+                c_p = (p[:, q] * (self.manifold(sp.T)[:, cols].T - x[:, q]) ** 2).sum(0)
+                found |= c_p < c[q] - 1e-9 * scale[q]
+            return found
+
+        every = np.arange(s.shape[1])
+        c, g, _ = piece(wins, every)
+        on_lo = np.isfinite(rlo) & (s <= rlo + eps) & (s > lo[:, None] + eps) & (g > pull)
+        on_hi = np.isfinite(rhi) & (s >= rhi - eps) & (s < hi[:, None] - eps) & (g < -pull)
+        held = np.zeros(s.shape[1], bool)
+        for i in range(self.m):
+            for side, sign in ((on_lo, -1.0), (on_hi, 1.0)):
+                q = np.flatnonzero(side[i] & ~held)
+                if q.size == 0:
+                    continue
+                across = s[:, q].copy()
+                across[i] += sign * 4 * eps[i, 0]  # a step over the border: the neighbour's window
+                _, g_n, A_n = piece(self._window_start(across.T), q)
+                # the neighbour piece's Gauss-Newton step (its valley may run aslant, where the
+                # gradient barely descends), and a short straight way over the border
+                damp = 1e-9 * np.trace(A_n, axis1=1, axis2=2)[:, None, None] + 1e-300
+                step = -np.linalg.solve(A_n + damp * np.eye(self.m), g_n.T[..., None])[..., 0].T
+                straight = np.zeros_like(step)
+                straight[i] = sign * 1e-2 * span[i, 0]
+                held[q] |= lower_along(q, step) | lower_along(q, straight)
+        return held
 
     def _window_evaluator(self, starts, cols):
         """The search's ``evaluate`` on fixed windows ``starts`` (b, m), one per query."""

@@ -134,3 +134,23 @@ def test_a_ping_pong_between_windows_keeps_the_better_of_the_two_windows():
     np.testing.assert_allclose(res.x[:, 3:], q[:, 3:], atol=1e-9)
     np.testing.assert_allclose(res.x, local.manifold(res.s), atol=1e-12)  # cost and x are those of s*'s window
     assert np.all(res.cost < 1e-16)
+
+
+@pytest.mark.parametrize("window, max_shifts", [(2, 0), (3, 0)])
+def test_an_answer_held_on_a_window_border_is_not_called_converged(window, max_shifts):
+    """With the window moves spent, the confined search stops on its region's border while the cost
+    still falls across it: a small cost (under the default restart threshold) but no minimum.
+    It said converged (an independent review: 98 of 2000 exact queries of a 2-link arm, up to 3.4 mm off)."""
+    def arm(t):
+        return np.c_[t, .35 * np.cos(t[:, 0]) + .25 * np.cos(t[:, 0] + t[:, 1]),
+                     .35 * np.sin(t[:, 0]) + .25 * np.sin(t[:, 0] + t[:, 1])]
+
+    axes = [psom.equidistant_nodes(7, -.5, 1.9), psom.equidistant_nodes(7, -2.4, -.3)]
+    local = psom.LocalPSOM.from_function(axes, arm, window=window, max_shifts=max_shifts)
+    x = local.manifold(np.random.default_rng(0).uniform([-.5, -2.4], [1.9, -.3], (2000, 2)))
+    p = np.array([0, 0, 1, 1.0])
+    res = local.complete(np.where(p > 0, x, np.nan), p)
+    wrong = np.abs(res.x - x)[:, 2:].max(1) > 1e-5  # 10 um on a 0.6 m arm: beyond the search tolerance
+    assert wrong.any()  # the case exists on this grid
+    assert not res.converged[wrong & ~res.outside].any()  # those beyond the node range are minima there
+    assert res.converged[~wrong].all()
