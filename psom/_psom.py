@@ -336,7 +336,9 @@ class PSOM:
         if self.engine == "numba":
             return self._complete_compiled(cols, x, P, table, s0, lo, hi, max_iter, n_trials_max, tol, ftol,
                                            threshold, atol)
-        with one_blas_thread():
+        # far beyond the manifold the cost overflows: the result says so (cost inf, converged False,
+        # outside True), as the compiled engine's does, without numpy's warnings
+        with one_blas_thread(), np.errstate(over="ignore", invalid="ignore"):
             return self._complete_vectorised(cols, x, P, p_first, table, s0, lo, hi, max_iter, n_trials_max, tol,
                                              ftol, threshold, atol)
 
@@ -345,7 +347,7 @@ class PSOM:
         """The numpy search: trials from ranked nodes (or ``s0``) over the queries still above ``threshold``."""
         B = x.shape[0]
         # a big grid's blocks are smaller: their temporaries grow with the grid
-        chunk = max(1, min(self.chunk, self._block_elements // self._search_elements(cols.size)))
+        chunk = max(1, min(integer(self.chunk, "chunk", 1), self._block_elements // self._search_elements(cols.size)))
         n_nodes = max(n_trials_max - (1 if s0 is not None else 0), 1)
         ranked = np.concatenate([self._rank_nodes(x[c:c + chunk], p_first[c:c + chunk], n_nodes, cols)
                                  for c in range(0, B, chunk)])
@@ -602,6 +604,8 @@ class PSOM:
             schedule, P = table, None
             pmask = np.broadcast_to(active, x2.shape)
         else:
+            if p is None:  # np.asarray(None, float) is a 0-d NaN: it was "p must have shape (3,) ..., got ()"
+                raise TypeError("p must be an array of weights or a psom.Schedule, got None")
             try:
                 P = np.asarray(p, dtype=float)
             except (TypeError, ValueError):

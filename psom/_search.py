@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import real_array
+from ._checks import integer, real_array
 
 __all__ = ["CompletionResult", "Schedule", "solve_spd"]
 
@@ -102,8 +102,7 @@ class Schedule:
                 raise ValueError(f"{name} must hold finite weights p >= 0")
         if not np.any(primary > 0):
             raise ValueError("primary must have a positive component: the auxiliary weights decay to zero")
-        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-            raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        steps = integer(steps, "steps", 1)  # TypeError for 2.0, as every count in psom
         t = np.arange(steps + 1)
         if kind == "linear":
             f = 1.0 - t / steps

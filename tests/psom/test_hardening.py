@@ -449,3 +449,25 @@ def test_pickled_and_deep_copied_networks_stay_locked_and_answer_alike(kind):
         np.testing.assert_array_equal(twin.complete(q, p).x, net.complete(q, p).x)
         twin.weights = twin.weights * 2  # the twin re-derives itself, the original is untouched
         np.testing.assert_allclose(twin.manifold(s), 2 * net.manifold(s))
+
+
+def test_counts_and_weights_of_the_wrong_type_are_type_errors(net):
+    # a review: Schedule.decay(steps=2.0) was a ValueError, p=None "must have shape (3,) ..., got ()",
+    # and a float chunk a bare TypeError from range() naming nothing
+    with pytest.raises(TypeError, match="steps must be an integer"):
+        psom.Schedule.decay([1, 1, 0, 0], [0, 0, 1, 0], steps=2.0)
+    with pytest.raises(TypeError, match="p must be an array of weights or a psom.Schedule, got None"):
+        net.complete([0.5, 0.5, np.nan, np.nan], p=None)
+    net.engine = "numpy"
+    net.chunk = 2.5
+    with pytest.raises(TypeError, match="chunk must be an integer"):
+        net.complete([np.nan, np.nan, 1.0, 0.5], p=[0, 0, 1, 1])
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_an_overflowing_query_is_flagged_without_warnings(net, engine):
+    net.engine = engine
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's overflow warnings came from the numpy engine only
+        res = net.complete([1e160, np.nan, np.nan, 0.2], p=[1, 0, 0, 1])
+    assert np.isinf(res.cost) and not res.converged and res.outside
