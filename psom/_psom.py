@@ -200,9 +200,12 @@ class PSOM:
             Queries; components with ``p_k = 0`` are outputs and may be NaN.
         p : (d,) or (B, d) float >= 0, or :class:`Schedule`
             Component weights of the cost ``sum_k p_k (x_k - w_k(s))^2``;
-            a :class:`Schedule` changes them over the iterations.
+            a :class:`Schedule` changes them over the iterations.  They also
+            set the inputs' scales: inputs in units of very different
+            spread (pixels beside metres) need weights near ``1 / var_k``.
         s0 : (m,) or (B, m) float, optional
-            Warm start (the previous frame, the current pose), tried first.
+            Warm start (the previous frame, the current pose), tried first;
+            clipped to the search box (:attr:`box`).
         max_iter : int
             Levenberg-Marquardt iterations per trial.
         max_restarts : int
@@ -221,7 +224,7 @@ class PSOM:
             so that queries without an exact solution do not run every
             restart.  For exact inverse queries, where a local minimum under
             that threshold would be a wrong answer, lower it (1e-12: an
-            ordinary 3-DOF arm's 1.1 % of such answers off by up to 3 mm
+            ordinary 3-DOF arm's 1.1 % of such answers off by up to 4 mm
             vanish for 2 % more time) and, for a strongly nonlinear map, raise
             ``max_restarts`` (e.g. 30); ``cost`` of the result tells the
             cases apart.
