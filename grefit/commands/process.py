@@ -114,6 +114,8 @@ def prepare(args):
     if not args.mono:
         check_stereo_rig(rig, args.rig)
     palm = load_palm_pose(args.palm)
+    if not args.out.strip():  # an empty shell variable: the outputs went into the working folder
+        raise UsageError(f"--out must name a folder, got {args.out!r}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a folder")
@@ -122,18 +124,12 @@ def prepare(args):
     except VideoError as e:
         raise UsageError(str(e)) from None
     if reader.size != tuple(rig.image_size):
-        raise UsageError(f"the video frames are {reader.size[0]}x{reader.size[1]} but the rig is calibrated for "
+        what = "each half of the side-by-side video is" if args.side_by_side else "the video frames are"
+        raise UsageError(f"{what} {reader.size[0]}x{reader.size[1]} but the rig is calibrated for "
                          f"{rig.image_size[0]}x{rig.image_size[1]}")
     labels = _load_labels(args, reader)
     outputs = list(OUTPUTS) + ([VIDEO] if args.render else [])
-    # without --render an earlier run's reconstruction.mp4 would be left beside
-    # angles it does not show: it counts as an output too (removed with --force)
-    for name in list(OUTPUTS) + [VIDEO]:
-        q = out / name
-        if q.is_dir():
-            raise UsageError(f"{q} is a folder")
-        if q.exists() and not args.force:
-            raise UsageError(f"{q} exists (use --force to overwrite)")
+    _check_outputs(out, args.force)
     # notes only once every check passed: a user's mistake stays one line on stderr
     note_detector_size(rig, None if args.labels else args.detector)
     note_detector_hand(hand, None if args.labels else args.detector)
@@ -161,6 +157,20 @@ def prepare(args):
         "labels": _file_key(args.labels) if labels is not None else None,
     }
     return rig, palm, reader, out, outputs, key
+
+
+def _check_outputs(out, force):
+    """UsageError where an output of a run into ``out`` is a folder, or exists and ``force`` is not given.
+
+    Without --render an earlier run's reconstruction.mp4 would be left beside
+    angles it does not show: it counts as an output too (removed with --force).
+    """
+    for name in list(OUTPUTS) + [VIDEO]:
+        q = out / name
+        if q.is_dir():
+            raise UsageError(f"{q} is a folder")
+        if q.exists() and not force:
+            raise UsageError(f"{q} exists (use --force to overwrite)")
 
 
 # -- checkpoints --------------------------------------------------------------
@@ -201,8 +211,10 @@ class Checkpoint:
         atomic_write(self.dir / "key.json", lambda tmp: Path(tmp).write_text(text))
 
     def discard(self):
-        if self.dir.exists():
+        if self.dir.is_dir() and not self.dir.is_symlink():
             shutil.rmtree(self.dir)
+        elif self.dir.exists() or self.dir.is_symlink():  # a file (or link) in its place: --force removes it
+            self.dir.unlink()
 
     def chunks(self):
         return sorted(self.dir.glob("chunk_*.npz"))
@@ -390,6 +402,8 @@ def run(args):
                     right_check=not args.no_right_check, stereo_mode=args.stereo)
     make_out_dir(out)
     with out_dir_lock(out):  # a second run into this folder would share its checkpoint
+        # again, now that the folder is ours: a run that held it since prepare() may have finished into it
+        _check_outputs(out, args.force)
         ckpt = Checkpoint(out, key)
         differ = ckpt.differences() if ckpt.exists() else []
         if differ:
@@ -427,7 +441,11 @@ def run(args):
             now = time.perf_counter()
             chunk_times["wall_s"] = now - last_wall
             last_wall = now
-            ckpt.save(part, pending[-1][1], chunk_times)
+            try:
+                ckpt.save(part, pending[-1][1], chunk_times)
+            except OSError as e:  # a full disk: one line; the chunks saved before are kept for a rerun
+                pending.clear()
+                raise UsageError(f"cannot write the checkpoint in {ckpt.dir}: {e.strerror or e}") from None
             for k in Checkpoint.FIELDS:
                 rows[k].append(part[k])
             pending.clear()
@@ -479,6 +497,7 @@ def run(args):
             raise UsageError("the video holds no frames")
         all_rows = {k: np.concatenate(v) for k, v in rows.items()}
         _note_nothing_measured(args, all_rows)
+        _note_few_measured(args, all_rows)
         extra = []
         if args.render:
             vid = ckpt.dir / VIDEO
@@ -493,7 +512,11 @@ def run(args):
                 times["render_s"] = time.perf_counter() - t0
             extra.append((vid, VIDEO))
         summary = build_summary(args, key, all_rows, times, reader, hand)
-        write_outputs(out, all_rows, summary, hand, extra)
+        try:
+            write_outputs(out, all_rows, summary, hand, extra)
+        except OSError as e:  # a full disk: one line; nothing half-written is left, the checkpoint is kept
+            raise UsageError(f"cannot write the outputs in {out}: {e.strerror or e} "
+                             f"(the results are kept in {ckpt.dir})") from None
         stale = out / VIDEO
         if not args.render and stale.is_file():  # only with --force (see prepare): an earlier run's video
             stale.unlink()
@@ -531,14 +554,43 @@ def _note_nothing_measured(args, rows):
 
     Every row is then flagged (``found = 0``) and the angles are the rest
     posture's: what the views swapped, or one view given twice, give (their
-    disparities are negative or zero, outside the working depth range).
+    disparities are negative or zero, outside the working depth range), and
+    a palm placement far from the video's (the tips land outside the depth
+    range it sets, or beyond their fingers' reach).
     """
     seen = rows["hand"]
     if args.mono or not seen.any() or rows["found"][seen].any():
         return
     views = "the halves of the side-by-side video" if args.side_by_side else f"{args.left} and {args.right}"
     print(f"note: the hand was seen in {int(seen.sum())} frame(s) but no fingertip was measured in stereo in any: "
-          f"are {views} the rig's left and right views, in that order, and two different views?", file=sys.stderr)
+          f"are {views} the rig's left and right views, in that order, and two different views, and does --palm "
+          f"(the palm placement) fit this video?", file=sys.stderr)
+
+
+#: below this fraction of the fingertips of the frames with a hand measured, process says so
+FEW_MEASURED = 1 / 3
+
+
+def _note_few_measured(args, rows):
+    """A note on stderr where no frame shows a hand, or few of the fingertips in the frames with one were measured.
+
+    Rows are then flagged rather than refused (``found = 0``: the angles are
+    held, the rest posture's before a digit's first measurement).  Few
+    measured tips in frames with a hand is what a palm placement or rig
+    that does not fit the video gives: the 3-D tips land beyond their
+    fingers' reach and the posture PSOMs refuse most of them (a clip of
+    mostly closed fists hides many tips, too).
+    """
+    seen = rows["hand"]
+    if not seen.any():
+        print(f"note: the detector saw no hand in any of the {len(seen)} frame(s): every row is flagged "
+              f"(found = 0) and the angles are the rest posture's", file=sys.stderr)
+        return
+    share = float(rows["found"][seen].mean())
+    if 0 < share < FEW_MEASURED:  # none at all has its own note (_note_nothing_measured)
+        print(f"note: only {100 * share:.0f} % of the fingertips in the {int(seen.sum())} frame(s) with a hand "
+              f"were measured: unless the hand is mostly closed, check that --palm (the palm placement) and "
+              f"--rig fit this video", file=sys.stderr)
 
 
 def _note_labels_hand(args, labels, hand):

@@ -502,3 +502,86 @@ def test_process_notes_a_hand_far_from_the_one_the_detectors_learnt(clip, tmp_pa
     rc, cap = run(process_args(clip, tmp_path / "b", "--hand-length", "240", "--labels", str(clip / "labels.json")),
                   capsys)
     assert rc == 0 and "trained on" not in cap.err
+
+
+# -- found by a review of process on varied inputs ------------------------------------------------------
+
+def test_a_run_that_finished_into_the_folder_while_this_one_started_is_not_overwritten(clip, tmp_path, use_labels,
+                                                                                       capsys, monkeypatch):
+    # the outputs were checked before the folder lock: a run holding the folder could finish into it meanwhile,
+    # and this one then replaced its files without --force
+    out = tmp_path / "run"
+    import grefit.commands._inputs as inputs_mod
+    real_lock = inputs_mod.out_dir_lock
+
+    def lock_after_another_run(path):
+        (path / "angles.csv").write_text("the other run's\n")
+        return real_lock(path)
+
+    monkeypatch.setattr(inputs_mod, "out_dir_lock", lock_after_another_run)
+    rc, cap = run(process_args(clip, out), capsys)
+    assert rc == 2 and "angles.csv exists (use --force" in cap.err
+    assert (out / "angles.csv").read_text() == "the other run's\n"
+
+
+def test_force_replaces_a_file_where_the_checkpoint_folder_goes(clip, tmp_path, use_labels, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / ".partial").write_text("junk")  # was a NotADirectoryError traceback from shutil.rmtree
+    assert run(process_args(clip, out), capsys)[0] == 2
+    rc, cap = run(process_args(clip, out, "--force"), capsys)
+    assert rc == 0, cap.err
+    assert len(read_csv(out / "angles.csv")) == N and not (out / ".partial").exists()
+
+
+@pytest.mark.parametrize("where", ["checkpoint", "outputs"])
+def test_a_full_disk_is_one_line_and_keeps_what_was_saved(clip, tmp_path, use_labels, capsys, monkeypatch, where):
+    import errno
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(process_cmd, "CHUNK_FRAMES", 4)
+    if where == "checkpoint":
+        calls = []
+        real_save = process_cmd.Checkpoint.save
+
+        def save_once(self, *a):
+            calls.append(1)
+            return real_save(self, *a) if len(calls) == 1 else full()
+
+        monkeypatch.setattr(process_cmd.Checkpoint, "save", save_once)
+    else:
+        monkeypatch.setattr(process_cmd, "write_outputs", full)
+    out = tmp_path / "run"
+    rc, cap = run(process_args(clip, out, "--batch", "4"), capsys)
+    lines = cap.err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "No space left on device" in lines[0], cap.err
+    assert not (out / "angles.csv").exists()
+    kept = len(list((out / ".partial").glob("chunk_*.npz")))
+    assert kept == (1 if where == "checkpoint" else N // 4)
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != ".partial"]
+
+
+def test_empty_out_and_the_side_by_side_size_message(clip, tmp_path, use_labels, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, cap = run(process_args(clip, ""), capsys)  # an empty shell variable wrote into the working folder
+    assert rc == 2 and "--out must name a folder" in cap.err and list(tmp_path.iterdir()) == []
+    rc, cap = run(["process", str(clip / "left.mp4"), "--side-by-side", "--rig", str(clip / "rig.yaml"),
+                   "--out", str(tmp_path / "o"), "--quiet"], capsys)
+    assert rc == 2 and "each half of the side-by-side video is 320x480" in cap.err, cap.err
+
+
+def test_notes_a_clip_without_a_hand_and_one_whose_palm_does_not_fit(clip, tmp_path, use_labels, capsys):
+    use_labels(no_hand=range(N))
+    rc, cap = run(process_args(clip, tmp_path / "a"), capsys)
+    assert rc == 0 and f"saw no hand in any of the {N} frame(s)" in cap.err
+    use_labels()
+    rc, cap = run(process_args(clip, tmp_path / "b"), capsys)
+    assert rc == 0 and "note" not in cap.err  # the clip's own palm: most tips measured
+    # the palm placed 3 cm off: most 3-D tips land beyond the fingers' reach and are refused
+    palm = json.loads(open(clip / "labels.json").read())["frames"][0]["palm_pose"]
+    palm["t"] = list(np.asarray(palm["t"]) + [0.03, 0.0, 0.0])
+    (tmp_path / "palm.json").write_text(json.dumps({"R": palm["R"], "t": palm["t"]}))
+    rc, cap = run(process_args(clip, tmp_path / "c", "--palm", str(tmp_path / "palm.json")), capsys)
+    assert rc == 0 and "check that --palm" in cap.err, cap.err
