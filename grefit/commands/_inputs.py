@@ -330,6 +330,37 @@ def out_dir_lock(path):
         os.close(fd)  # closing releases the lock
 
 
+@contextlib.contextmanager
+def signals_deferred():
+    """Hold Ctrl-C and SIGTERM back while the block runs; they arrive when it ends.
+
+    For a run's last step (its outputs renamed into place, then its
+    checkpoint removed): a signal between the two reported an interrupted
+    run whose outputs were complete and left the checkpoint, so the same
+    command then refused to overwrite them.  Only in the main thread, where
+    Python handles signals.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    # the handlers, not the signal mask: the kernel hands a process signal to any thread that does not
+    # block it (torch's and numba's workers), and Python then acts on it in the main thread all the same
+    old = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
+           for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            if handler is not None:  # None: a handler from outside Python, which signal() cannot restore
+                signal.signal(sig, handler)
+        if caught:  # now as it would have been handled
+            signal.raise_signal(caught[0])
+
+
 def check_writable(paths, force):
     """UsageError if any path exists (unless ``force``) or is a directory."""
     for p in map(Path, paths):

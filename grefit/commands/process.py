@@ -383,7 +383,7 @@ def _rate(n, times, work):
 def run(args):
     from ..pipeline import LabelsDetector, Pipeline, load_detector
     from ..stereo_video import VideoError
-    from ._inputs import make_out_dir, out_dir_lock
+    from ._inputs import make_out_dir, out_dir_lock, signals_deferred
 
     rig, palm, reader, out, outputs, key = prepare(args)
     try:
@@ -512,17 +512,18 @@ def run(args):
                 times["render_s"] = time.perf_counter() - t0
             extra.append((vid, VIDEO))
         summary = build_summary(args, key, all_rows, times, reader, hand)
-        try:
-            write_outputs(out, all_rows, summary, hand, extra)
-        except OSError as e:  # a full disk: one line; nothing half-written is left, the checkpoint is kept
-            raise UsageError(f"cannot write the outputs in {out}: {e.strerror or e} "
-                             f"(the results are kept in {ckpt.dir})") from None
-        stale = out / VIDEO
-        if not args.render and stale.is_file():  # only with --force (see prepare): an earlier run's video
-            stale.unlink()
-            if not args.quiet:
-                print(f"removed {stale}: an earlier run's reconstruction (this run did not --render)")
-        ckpt.discard()
+        with signals_deferred():  # the outputs and the checkpoint's removal go together
+            try:
+                write_outputs(out, all_rows, summary, hand, extra)
+            except OSError as e:  # a full disk: one line; nothing half-written is left, the checkpoint is kept
+                raise UsageError(f"cannot write the outputs in {out}: {e.strerror or e} "
+                                 f"(the results are kept in {ckpt.dir})") from None
+            stale = out / VIDEO
+            if not args.render and stale.is_file():  # only with --force (see prepare): an earlier run's video
+                stale.unlink()
+                if not args.quiet:
+                    print(f"removed {stale}: an earlier run's reconstruction (this run did not --render)")
+            ckpt.discard()
         if not args.quiet:
             print(f"wrote {len(all_rows['frames'])} frames to {out}/ ({', '.join(summary['outputs'])})")
         return 0

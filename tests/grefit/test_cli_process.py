@@ -585,3 +585,24 @@ def test_notes_a_clip_without_a_hand_and_one_whose_palm_does_not_fit(clip, tmp_p
     (tmp_path / "palm.json").write_text(json.dumps({"R": palm["R"], "t": palm["t"]}))
     rc, cap = run(process_args(clip, tmp_path / "c", "--palm", str(tmp_path / "palm.json")), capsys)
     assert rc == 0 and "check that --palm" in cap.err, cap.err
+
+
+def test_a_signal_while_the_outputs_are_renamed_leaves_them_complete_and_no_checkpoint(clip, tmp_path, use_labels,
+                                                                                      capsys, monkeypatch):
+    # a Ctrl-C between the outputs' rename and the checkpoint's removal said "interrupted" and kept .partial,
+    # so the same command then refused to overwrite the complete outputs
+    import os
+    import signal
+
+    real = process_cmd.write_outputs
+
+    def write_then_interrupted(*a, **k):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(*a, **k)
+
+    monkeypatch.setattr(process_cmd, "write_outputs", write_then_interrupted)
+    out = tmp_path / "run"
+    rc, _ = run(process_args(clip, out), capsys)
+    assert rc == 130  # the signal still counts, once the step is done
+    assert len(read_csv(out / "angles.csv")) == N and (out / "summary.json").exists()
+    assert not (out / ".partial").exists()
