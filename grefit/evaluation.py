@@ -6,7 +6,8 @@ PSOMs), and the result is compared with the ground truth of the renderer:
 
 * ``fingertip_*_mm``: the reconstructed fingertips (forward kinematics of the
   recovered angles) against the true ones, over the tips visible in both
-  views that the pipeline measured;
+  views (in mono mode: in the left view, the only one it reads) that the
+  pipeline measured;
 * ``angle_*_deg``: the four angles of those digits against the true ones;
 * ``psom_stage_*_mm``: the true 3-D fingertips fed straight into the PSOMs
   (the paper's measure), over every tip of every posture;
@@ -14,7 +15,7 @@ PSOMs), and the result is compared with the ground truth of the renderer:
   the left view, in the frames where it found a hand, whether it reported
   each tip or withheld it (``grefit detect-eval`` counts the reported tips
   only, so it reads lower); null when it found no hand at all;
-* ``visible_fraction``: tips visible in both views, of all tips;
+* ``visible_fraction``: tips visible in both views (mono mode: the left), of all tips;
 * ``frames_per_second``: detect + stereo + PSOM, rendering excluded, after
   one untimed warm-up pass over the first batch (the first call traces the
   detector's graphs and loads the compiled PSOM search: seconds, which
@@ -86,13 +87,17 @@ def _stats(v):
     return float(v.mean()), float(v.max())
 
 
-def compare(results, labels, hand=None):
+def compare(results, labels, hand=None, views="both"):
     """Errors of pipeline results against ground-truth labels.
 
     Parameters
     ----------
     results : FrameResults (B frames)
     labels : list of B label dicts (:func:`grefit.synth.render_stereo`)
+    views : "both" or "left"
+        Which views a tip must be visible in to count as ``visible``: both
+        for stereo, the left for mono mode (the right camera then plays no
+        part: counting its view dropped a tip only it could not see).
 
     Returns
     -------
@@ -102,8 +107,11 @@ def compare(results, labels, hand=None):
     gt_tips = np.stack([np.asarray(l["fingertips_cam"], dtype=float) for l in labels])
     gt_ang = np.stack([np.asarray(l["angles_deg"], dtype=float) for l in labels])
     gt_px = np.stack([np.asarray(l["pixels_left"], dtype=float) for l in labels])
-    vis = np.stack([np.asarray(l["visible"], dtype=bool) & np.asarray(l["visible_right"], dtype=bool) for l in labels])
+    if views not in ("both", "left"):
+        raise ValueError(f"views must be 'both' or 'left', got {views!r}")
     vis_left = np.stack([np.asarray(l["visible"], dtype=bool) for l in labels])
+    vis = vis_left & (np.stack([np.asarray(l["visible_right"], dtype=bool) for l in labels])
+                      if views == "both" else True)
     tip_err = 1000.0 * np.linalg.norm(results.tips_cam - gt_tips, axis=2)
     ang_err = np.stack([np.abs(results.angles_deg[:, finger_joint_index(f)] - gt_ang[:, finger_joint_index(f)])
                         for f in range(5)], axis=1)
@@ -242,7 +250,7 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
     from .pipeline import FrameResults
 
     res = FrameResults(*(np.concatenate([getattr(r, k) for r in all_res]) for k in FrameResults.__dataclass_fields__))
-    cmp = compare(res, all_labels, hand)
+    cmp = compare(res, all_labels, hand, views="left" if mono else "both")
     tips_hand = np.stack([np.asarray(l["fingertips_hand"], dtype=float) for l in all_labels])
     psom_err = psom_stage_errors(HandPosture(hand), tips_hand, hand)
     out = summarize(cmp, psom_err, seconds, len(angles))

@@ -59,7 +59,8 @@ def format_summary(s):
     """A short human-readable table of an evaluation summary."""
     lines = [
         f"postures {s['n_postures']} ({s['mode']}{', refine ' + str(s['refine']) if s.get('refine') else ''}, "
-        f"detector {s['detector']}{_hand_note(s)}), tips visible in both views "
+        f"detector {s['detector']}{_hand_note(s)}), tips visible in "
+        f"{'the left view' if s['mode'] == 'mono' else 'both views'} "
         f"{s['n_visible_tips']}/{s['n_tips']} ({_fmt(s['visible_fraction'])}), measured {s['n_measured']}, missed {s['n_missed']}",
         f"fingertip error   mean {_fmt(s['fingertip_mean_mm'], ' mm')}   max {_fmt(s['fingertip_max_mm'], ' mm')}",
         f"angle error       mean {_fmt(s['angle_mean_deg'], ' deg')}   max {_fmt(s['angle_max_deg'], ' deg')}",

@@ -377,3 +377,20 @@ def test_found_and_valid_flags_refuse_confidences():
     np.testing.assert_array_equal(posture.solve(tips, found=flags).found, flags.astype(bool))
     np.testing.assert_array_equal(posture.solve(tips, found=flags).angles_deg,
                                   posture.solve(tips, found=flags.astype(bool)).angles_deg)
+
+
+def test_mono_evaluation_does_not_depend_on_the_right_camera():
+    # mono mode reads the left view only, but the summary counted only tips visible in both views: a wider
+    # baseline (the same left camera) dropped 207 of 434 measured tips (an independent review)
+    from grefit.evaluation import evaluate_postures, random_test_postures
+
+    hand = HandModel()
+    rig = default_rig()
+    wide = StereoRig(rig.K1, rig.D1, rig.K2, rig.D2, rig.R, [-0.2, 0.0, 0.0], rig.image_size)
+    angles = random_test_postures(12, 3, hand, mono=True)
+    runs = [evaluate_postures(angles, r, default_palm_pose(), detector="oracle", mono=True, hand=hand, per_tip=True)
+            for r in (rig, wide)]
+    for key in ("fingertip_mean_mm", "fingertip_max_mm", "angle_mean_deg", "n_visible_tips", "n_measured",
+                "visible_fraction"):
+        assert runs[0][key] == runs[1][key], key
+    np.testing.assert_array_equal(runs[0]["per_tip"]["visible"], runs[0]["per_tip"]["visible_left"])
