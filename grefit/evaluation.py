@@ -209,6 +209,8 @@ def evaluate_postures(angles, rig, palm_pose, detector="cnn", mono=False, batch=
     hand = hand or HandModel()
     # a plain reshape read (40,) as two postures and (19,) was numpy's reshape error
     angles = np.asarray(hand._as_batch(angles, name="angles")[0], dtype=float)
+    if len(angles) == 0:  # was numpy's "need at least one array to concatenate"
+        raise ValueError("angles holds no postures (shape (0, 20))")
     out = np.flatnonzero(~hand.within_limits(angles))
     if len(out):  # the PSOMs search within the limits: such a posture's error measures the limits, not GREFIT
         raise ValueError(f"angles[{int(out[0])}]: {hand._outside_limits(angles[out[0]])}")

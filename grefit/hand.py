@@ -300,7 +300,8 @@ class HandModel:
         if not len(bad):
             return None
         j = int(bad[0])
-        return f"{JOINT_NAMES[j]} = {a[j]:g} deg is outside its limits [{lo[j]:g}, {hi[j]:g}]"
+        # the value to its last digit: 90.0000001 read "90" beside the limit 90
+        return f"{JOINT_NAMES[j]} = {float(a[j])!r} deg is outside its limits [{lo[j]:g}, {hi[j]:g}]"
 
     def couple(self, angles_deg):
         """Apply the joint coupling: DIP = 2/3 PIP, thumb IP = ``THUMB_IP_PER_MCP`` · MCP.

@@ -201,9 +201,11 @@ def fingertip_visibility(tips_view, pixels, ids, depth, tol_m=0.004, radius_px=1
     h, w = ids.shape
     vis = np.zeros(5, bool)
     for d, f in enumerate(FINGERS):
-        u, v = np.rint(pixels[d]).astype(int)
         z = float(tips_view[d][2])
-        if not (0 <= u < w and 0 <= v < h) or z <= 0:
+        if not np.all(np.isfinite(pixels[d])) or z <= 0:  # behind the camera: no pixel (NaN, a cast warning)
+            continue
+        u, v = np.rint(pixels[d]).astype(int)
+        if not (0 <= u < w and 0 <= v < h):
             continue
         ys, xs = slice(max(v - radius_px, 0), v + radius_px + 1), slice(max(u - radius_px, 0), u + radius_px + 1)
         win_id, win_z = ids[ys, xs], depth[ys, xs]

@@ -134,8 +134,14 @@ def note_detector_size(rig, detector):
         raise UsageError(f"the {detector} detector needs views of at least {side}x{side} pixels (its crops), but "
                          f"the rig's are {rig.image_size[0]}x{rig.image_size[1]}")
     if detector in ("cnn", "llm") and tuple(rig.image_size) != trained:
-        how = (f"they are detected resized to {trained[0]} pixels wide (the default rig's field of view assumed)"
-               if detector == "cnn" else "expect lower accuracy, or no hand found in much smaller ones")
+        from ..detect.cnn import RESCALE_TOL
+
+        if detector == "llm":
+            how = "expect lower accuracy, or no hand found in much smaller ones"
+        elif abs(rig.image_size[0] / trained[0] - 1.0) <= RESCALE_TOL:  # the CNN resizes only beyond this
+            how = f"they are detected as they are (the width is within {RESCALE_TOL:.0%} of the trained one)"
+        else:
+            how = f"they are detected resized to {trained[0]} pixels wide (the default rig's field of view assumed)"
         print(f"note: the {detector} detector was trained on {trained[0]}x{trained[1]} views; these are "
               f"{rig.image_size[0]}x{rig.image_size[1]}: {how}", file=sys.stderr)
 
@@ -188,6 +194,12 @@ def posture_from_mapping(mapping, where, hand=None):
     hand = hand or HandModel()
     if not isinstance(mapping, dict):
         raise UsageError(f"{where}: expected an object mapping joint names to degrees")
+    if not any(k in JOINT_NAMES for k in mapping) and any(
+            isinstance(v, (int, float, list)) and not isinstance(v, bool) for v in mapping.values()):
+        # {"0": 30, ...} or {"angles": [...]}: values under no joint name were read as the flat open hand
+        shown = ", ".join(repr(k) for k in list(mapping)[:3]) + (", ..." if len(mapping) > 3 else "")
+        raise UsageError(f"{where}: no joint name among its keys ({shown}); expected names such as "
+                         f"{JOINT_NAMES[0]!r} (grefit hand --json lists them)")
     try:
         a = hand.angles_from_dict(mapping)
     except KeyError as e:

@@ -96,7 +96,8 @@ def _note_uncoupled(angles, hand, mono, path):
         which = ", ".join(str(int(i)) for i in off[:5]) + (", ..." if len(off) > 5 else "")
         coupling = "mono mode's tendon coupling" if mono else "the coupling (DIP = 2/3 PIP, thumb IP from MCP)"
         print(f"grefit evaluate: note: {len(off)} of {len(angles)} postures of {path} do not follow {coupling} "
-              f"that the posture PSOMs assume (postures {which}): expect large errors there", file=sys.stderr)
+              f"that the posture PSOMs assume (postures {which}): expect large errors there, in the PSOM stage too "
+              f"(a tip off the coupling is refused, and its digit falls back to the rest posture)", file=sys.stderr)
 
 
 def run(args):
@@ -143,6 +144,10 @@ def run(args):
     except RenderError as e:
         raise UsageError(str(e)) from None
     summary["hand_length_mm"] = hand.hand_length_mm
+    # what the figures came from: a saved summary is traceable to its rig and postures
+    summary["inputs"] = {"postures": args.postures, "n": None if args.postures else args.n,
+                         "seed": args.seed, "rig": args.rig or "data/rig.yaml",
+                         "palm": args.palm or "data/palm_pose.json", "background": args.background}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

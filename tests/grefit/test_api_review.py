@@ -294,7 +294,7 @@ def test_evaluate_postures_checks_its_postures():
     beyond = np.zeros((2, 20))
     beyond[1, JOINT_NAMES.index("index_pip_flex")] = 130.0
     # the PSOMs search within the limits: the error reported measured the limit, not the pipeline
-    with pytest.raises(ValueError, match=r"angles\[1\]: index_pip_flex = 130 deg is outside its limits \[0, 110\]"):
+    with pytest.raises(ValueError, match=r"angles\[1\]: index_pip_flex = 130.0 deg is outside its limits \[0, 110\]"):
         evaluate_postures(beyond, rig, pose, detector="oracle")
     with pytest.raises(ValueError, match="batch must be >= 1"):
         evaluate_postures(np.zeros((1, 20)), rig, pose, detector="oracle", batch=0)

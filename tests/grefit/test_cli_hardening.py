@@ -414,3 +414,32 @@ def test_options_the_mode_does_not_use_are_refused(tmp_path, capsys, command, op
     rc, cap = run(argv[command] + options, capsys)
     assert rc == 2 and one_line_error(cap, command) and words in cap.err and "does not apply" in cap.err, cap.err
     assert not (tmp_path / "p").exists()
+
+
+def test_evaluate_review_findings(tmp_path, capsys):
+    # a posture object with no joint name among its keys was evaluated as the flat open hand
+    for doc in ([{str(j): 30 for j in range(20)}], [{"angles": [30] * 20}]):
+        (tmp_path / "p.json").write_text(json.dumps(doc))
+        rc, cap = run(["evaluate", "--postures", str(tmp_path / "p.json"), "--detector", "oracle", "--quiet"], capsys)
+        assert rc == 2 and one_line_error(cap, "evaluate") and "no joint name among its keys" in cap.err, cap.err
+    # a value just past a limit was shown rounded onto the limit
+    (tmp_path / "p.json").write_text(json.dumps([{"index_mcp_flex": 90.0000001}]))
+    rc, cap = run(["evaluate", "--postures", str(tmp_path / "p.json"), "--detector", "oracle", "--quiet"], capsys)
+    assert rc == 2 and "index_mcp_flex = 90.0000001 deg" in cap.err, cap.err
+    # the JSON names what it was computed from
+    (tmp_path / "p.json").write_text(json.dumps([{"name": "open"}]))
+    rc, cap = run(["evaluate", "--postures", str(tmp_path / "p.json"), "--detector", "oracle", "--quiet", "--json"],
+                  capsys)
+    assert rc == 0, cap.err
+    s = json.loads(cap.out)
+    assert s["inputs"]["postures"] == str(tmp_path / "p.json") and s["inputs"]["rig"] == "data/rig.yaml"
+
+
+def test_evaluate_postures_names_an_empty_batch():
+    import numpy as np
+
+    from grefit.evaluation import evaluate_postures
+    from grefit.rig import default_palm_pose, default_rig
+
+    with pytest.raises(ValueError, match="angles holds no postures"):
+        evaluate_postures(np.zeros((0, 20)), default_rig(), default_palm_pose(), detector="oracle")
