@@ -97,7 +97,9 @@ N_SEGMENTS = 16
 _JOINT_LIKE = re.compile(r"^(thumb|index|middle|ring|little|pinky).|mcp|pip|dip|cmc|(flex|abd)$")
 
 DIP_PER_PIP = 2.0 / 3.0
-_MIN_HAND_MM = 10.0  # shorter "hands" are lengths given in metres or centimetres
+#: hand lengths the model takes, mm: shorter ones are lengths in metres or centimetres (18.5 was a
+#: finger-sized hand; a newborn's is about 60 mm), longer ones slips of the unit (tenths of a millimetre)
+_MIN_HAND_MM, _MAX_HAND_MM = 50.0, 1000.0
 THUMB_IP_PER_MCP = 1.0
 THUMB_PRONATION_DEG = 35.0
 _THUMB_REST_DEG = 40.0  # thumb metacarpal direction, radial from +y, at zero angles
@@ -209,15 +211,15 @@ class HandModel:
     """
 
     def __init__(self, hand_length_mm=185.0):
-        try:
-            L = float(hand_length_mm)
-        except (TypeError, ValueError):
-            raise TypeError(f"hand_length_mm must be a number of millimetres, got {hand_length_mm!r}") from None
+        if not is_real(hand_length_mm):  # float() took "185" and True
+            raise TypeError(f"hand_length_mm must be a number of millimetres, got {hand_length_mm!r}")
+        L = float(hand_length_mm)
         if not np.isfinite(L) or L <= 0:
             raise ValueError(f"hand_length_mm must be positive, got {hand_length_mm!r}")
-        if L < _MIN_HAND_MM:  # 0.185 is a 185 mm hand in metres: it built a hand a fifth of a millimetre long
+        if not _MIN_HAND_MM <= L <= _MAX_HAND_MM:  # 0.185 (metres) built a hand a fifth of a millimetre long
             raise ValueError(f"hand_length_mm is in millimetres (an adult's is 180-190), got {hand_length_mm!r}: "
-                             f"lengths under {_MIN_HAND_MM:g} mm are refused (metres given?)")
+                             f"lengths outside {_MIN_HAND_MM:g}..{_MAX_HAND_MM:g} mm are refused (metres or "
+                             f"centimetres given?)")
         self.hand_length_mm = L
         Lm = L / 1000.0
         self.joint_names = JOINT_NAMES

@@ -49,7 +49,7 @@ import numpy as np
 
 import psom
 
-from ._arrays import flag_array, instance_of, is_real, is_whole
+from ._arrays import flag_array, float_array, instance_of, is_real, is_whole
 from .hand import JOINT_NAMES
 
 __all__ = ["HandPosture", "PostureResult", "PostureTracker", "mono_couple", "finger_joint_index",
@@ -711,10 +711,7 @@ def _pick(a, b, take_b):
 
 
 def _batch(a, shape, name):
-    try:
-        x = np.asarray(a, dtype=float)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be an array of numbers") from None
+    x = float_array(a, name)  # complex input was solved on its real part with only numpy's warning
     if x.shape == shape:
         return x[None], True
     if x.ndim == len(shape) + 1 and x.shape[1:] == shape:
@@ -727,10 +724,7 @@ def _like(a, B, shape, name, dtype=float):
     if dtype is bool:
         x = flag_array(a, name)
     else:
-        try:
-            x = np.asarray(a, dtype=dtype)
-        except (TypeError, ValueError):
-            raise TypeError(f"{name} must be an array of numbers") from None
+        x = float_array(a, name) if dtype is float else np.asarray(a, dtype=dtype)
     if x.shape not in (shape, (1,) + shape, (B,) + shape):
         raise ValueError(f"{name} must have shape {shape} or (B, {', '.join(map(str, shape))}) with B = {B}, "
                          f"got {x.shape}")

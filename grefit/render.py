@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ._arrays import is_whole
 from .hand import HandModel
 from .mesh import SKIN_RGB, mesh_arrays
 
@@ -411,7 +412,8 @@ class Renderer:
         window : (int, int, int, int), optional
             ``(x0, y0, width, height)``: render only this rectangle of the
             image, pixels (clipped to the image).  The output is the
-            rectangle's size and equals that part of the whole image (but
+            rectangle's size and equals that part of the whole image (within
+            one grey level where the rasteriser's rounding differs, and but
             for the sensor noise, drawn for the window, and the blur within a
             few sigma of the window's edge); much cheaper for small windows
             without lens distortion.
@@ -523,9 +525,13 @@ def _window_box(window, size):
     if window is None:
         return 0, 0, w, h
     try:
-        x0, y0, ww, wh = (int(v) for v in window)
-    except (TypeError, ValueError):
-        raise ValueError(f"window must be (x0, y0, width, height) in pixels, got {window!r}") from None
+        values = tuple(window)
+    except TypeError:
+        values = ()
+    # whole pixels: int() cut 10.7 to 10 without a word
+    if len(values) != 4 or not all(is_whole(v) for v in values):
+        raise ValueError(f"window must be (x0, y0, width, height) in whole pixels, got {window!r}")
+    x0, y0, ww, wh = (int(v) for v in values)
     x1, y1 = min(w, x0 + ww), min(h, y0 + wh)
     x0, y0 = max(0, x0), max(0, y0)
     if x1 <= x0 or y1 <= y0:

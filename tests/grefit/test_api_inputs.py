@@ -51,7 +51,13 @@ def test_hand_length_must_be_a_number():
     # a length in metres built a hand a fifth of a millimetre long, fingertips and all
     with pytest.raises(ValueError, match=r"hand_length_mm is in millimetres .* got 0.185"):
         HandModel(0.185)
-    assert HandModel(10.0).hand_length_mm == 10.0
+    # centimetres, a unit slip, a string: refused too (a review)
+    for bad in (18.5, 1e6):
+        with pytest.raises(ValueError, match="hand_length_mm is in millimetres"):
+            HandModel(bad)
+    with pytest.raises(TypeError, match="hand_length_mm"):
+        HandModel("185")
+    assert HandModel(50.0).hand_length_mm == 50.0 and HandModel(1000).hand_length_mm == 1000.0
 
 
 # -- grefit.rig -----------------------------------------------------------------------------------------------

@@ -394,3 +394,18 @@ def test_mono_evaluation_does_not_depend_on_the_right_camera():
                 "visible_fraction"):
         assert runs[0][key] == runs[1][key], key
     np.testing.assert_array_equal(runs[0]["per_tip"]["visible"], runs[0]["per_tip"]["visible_left"])
+
+
+def test_review_of_hand_posture_and_render_inputs(renderer):
+    # complex tips were solved on their real part with only numpy's ComplexWarning
+    tips = HandModel().fingertips(np.zeros(20))
+    with pytest.raises(TypeError, match="tips_hand must be an array of numbers"):
+        HandPosture(HandModel()).solve(tips + 0.005j)
+    with pytest.raises(TypeError, match="s0 must be an array of numbers"):
+        HandPosture(HandModel()).solve(tips, s0=np.zeros((5, 3)) + 1j)
+    # a fractional window was cut to whole pixels without a word
+    with pytest.raises(ValueError, match="whole pixels"):
+        renderer.render(np.zeros(20), default_rig(), window=(10.7, 0, 100, 100))
+    with pytest.raises(ValueError, match="whole pixels"):
+        renderer.render(np.zeros(20), default_rig(), window=(10, 0, 100))
+    assert renderer.render(np.zeros(20), default_rig(), window=(10.0, 0, 100, 100)).rgb.shape[:2] == (100, 100)
