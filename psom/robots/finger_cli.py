@@ -125,14 +125,16 @@ def _single(args):
     print(f"  mean Cartesian error {row['mean_error_mm']:.3f} mm = {row['relative_error_percent']:.3f} % of the "
           f"{row['workspace_mm']:.1f} mm workspace (max {row['max_error_mm']:.3f} mm)")
     nrms, off = (("n/a" if v is None else f"{v:.4f}") for v in (row["nrms"], row["nrms_off_fold"]))
-    print(f"  NRMS of theta {nrms} ({off} off the stretched-finger fold), mean angle error {row['mean_angle_error_deg']:.3f} deg "
+    angle = "n/a" if row["mean_angle_error_deg"] is None else f"{row['mean_angle_error_deg']:.3f}"
+    print(f"  NRMS of theta {nrms} ({off} off the stretched-finger fold), mean angle error {angle} deg "
           f"({row['singular_points']} near-singular targets judged in Cartesian space only)")
     print(f"  {row['us_per_query']:.1f} us per query (batch), {100 * row['converged_fraction']:.1f} % converged")
     mw = row["multiway"]
     print("  the same network, other ways (mean / max error):")
     for key, label in (("forward_theta_to_r", "theta -> r"), ("forward_theta_to_c", "theta -> c"),
                        ("inverse_r_to_c", "r -> c"), ("pistons_c_to_r", "c -> r")):
-        print(f"    {label:11s} {mw[key]['mean_error_mm']:.4f} / {mw[key]['max_error_mm']:.4f} mm")
+        cells = ("n/a" if v is None else f"{v:.4f}" for v in (mw[key]["mean_error_mm"], mw[key]["max_error_mm"]))
+        print(f"    {label:11s} {' / '.join(cells)} mm")
     t81 = paper["nrms_table_8_1_psom"]
     print(f"  paper (TUM finger): 3x3x3 PSOM {paper['mean_error_mm_3x3x3']} mm = {paper['relative_error_percent_3x3x3']} % "
           f"of {paper['workspace_mm']:.0f} mm" + (f"; Table 8.1 PSOM NRMS at n={args.n}: {t81}" if t81 else ""))

@@ -103,7 +103,8 @@ def metrics(theta_pred, theta_true, seconds=None):
         "relative_error_percent": float(100.0 * err.mean() / ws),
         "max_relative_error_percent": float(100.0 * err.max() / ws),
         "nrms": _nrms(theta_pred[ok], theta_true[ok]),
-        "mean_angle_error_deg": float(np.abs(d).mean()),
+        # None where every target is singular (no joint-space error defined), as nrms
+        "mean_angle_error_deg": float(np.abs(d).mean()) if d.size else None,
         "nrms_off_fold": _nrms(theta_pred[off], theta_true[off]),
         "us_per_query": None if seconds is None else float(1e6 * seconds / len(theta_true)),
         "singular_points": int((~ok).sum()),
@@ -158,7 +159,9 @@ def multiway(net, theta_true):
     r_true, c_true = F.tip(theta_true), F.pistons(theta_true)
     ok = F.lever_arm(r_true) >= SINGULAR_LEVER_MM
 
-    def stats(e):
+    def stats(e):  # None for an empty set (every target at the singular pose: no pistons to compare)
+        if e.size == 0:
+            return {"mean_error_mm": None, "max_error_mm": None}
         return {"mean_error_mm": float(e.mean()), "max_error_mm": float(e.max())}
 
     fwd = net.complete(_query(theta_true, FORWARD_P, "theta_true"), FORWARD_P).x

@@ -41,6 +41,20 @@ def test_text_output(capsys):
     assert "mean Cartesian error" in text and "1.6 mm" in text
 
 
+def test_a_test_set_of_singular_targets_only(capsys):
+    # seed 4's single random target lies under 2 mm from the gyration axis: the joint-space and r -> c
+    # metrics have no target left; it was a traceback (a review), now n/a / null
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's "Mean of empty slice" came first
+        out = _json(capsys, ["finger", "--test", "random", "--points", "1", "--seed", "4", "--json"])
+        assert out["singular_points"] == 1 and out["mean_angle_error_deg"] is None and out["nrms"] is None
+        assert out["multiway"]["inverse_r_to_c"] == {"mean_error_mm": None, "max_error_mm": None}
+        assert main(["finger", "--test", "random", "--points", "1", "--seed", "4"]) == 0
+    assert "mean angle error n/a deg" in capsys.readouterr().out
+
+
 def test_compare_json_tiny(capsys):
     assert main(["finger", "--compare", "--max-n", "3", "--test", "random", "--points", "30", "--mlp-iter", "5",
                  "--json"]) == 0
