@@ -263,7 +263,7 @@ def self_motion(r, n=3601):
     Parameters
     ----------
     r : (3,) or (N, 3) float, m
-    n : int, samples of ``phi4`` (0.075 deg apart by default)
+    n : int, samples of ``phi4`` (300 deg / (n - 1) apart: 0.083 deg by default)
 
     Returns
     -------
@@ -274,9 +274,20 @@ def self_motion(r, n=3601):
     r = np.asarray(r, dtype=float)
     single = r.ndim == 1
     r = np.atleast_2d(r)
+    T = _solutions(r, _phi4_samples(n)[None, :])
+    return T[0] if single else T
+
+
+def _phi4_samples(n):
+    """``n`` distal-link elevations (rad) through the range the joint limits allow."""
+    lo, hi = _limits().T
+    return np.linspace(lo[1] - hi[2] - hi[3], hi[1] - lo[2] - lo[3], n)
+
+
+def _solutions(r, p4):
+    """The joint solutions (N, 2 n, 4) of tips ``r`` (N, 3) at elevations ``p4`` (1 or N, n): elbow up, then down."""
     lo, hi = _limits().T
     l1, l2, l3, l4 = _links()
-    p4 = np.linspace(lo[1] - hi[2] - hi[3], hi[1] - lo[2] - lo[3], n)[None, :]
     th1 = np.arctan2(r[:, 1], r[:, 0])[:, None]
     rho = np.hypot(r[:, 0], r[:, 1])[:, None]
     wr = rho - l4 * np.cos(p4)
@@ -292,8 +303,7 @@ def self_motion(r, n=3601):
         T[..., 1:] = (T[..., 1:] + np.pi) % (2.0 * np.pi) - np.pi
         ok = reachable & np.all((T >= lo - 1e-12) & (T <= hi + 1e-12), axis=-1)
         out.append(np.where(ok[..., None], T, np.nan))
-    T = np.concatenate(out, axis=1)
-    return T[0] if single else T
+    return np.concatenate(out, axis=1)
 
 
 # -- the network ----------------------------------------------------------------
@@ -460,19 +470,41 @@ OPTIMUM_CHUNK = 256
 def goal_optimum(path, goal, n=3601, solutions=None):
     """Per path point the smallest ``|residual|`` any exact joint solution attains (goal's unit).
 
-    From the densely sampled self-motion (:func:`self_motion`, or its result
-    passed as ``solutions``): what the kinematics and the joint limits allow.
-    NaN where a point is unreachable.
+    From the densely sampled self-motion (:func:`self_motion` with ``n``
+    samples, or its result passed as ``solutions``): what the kinematics and
+    the joint limits allow.  The best sample is refined on its branch between
+    its two neighbours (:data:`OPTIMUM_REFINE` samples more): the sampled
+    minimum alone stood up to 0.03 deg above the exact one, above what the
+    baseline and the network reached.  NaN where a point is unreachable.
     """
+    path = np.atleast_2d(np.asarray(path, dtype=float))
     if solutions is None:  # in chunks: the samples of one point take 2 n x 4 floats (230 kB by default)
-        path = np.atleast_2d(np.asarray(path, dtype=float))
         return np.concatenate([goal_optimum(path[i:i + OPTIMUM_CHUNK], goal, n, self_motion(path[i:i + OPTIMUM_CHUNK], n))
                                for i in range(0, len(path), OPTIMUM_CHUNK)])
-    T = solutions
+    T = np.asarray(solutions, dtype=float)
+    T = T[None] if T.ndim == 2 else T
+    best, k = _residual_min(T, goal)
+    n_s = T.shape[1] // 2
+    if len(path) == len(T) and n_s >= 2:
+        branch, j = k // n_s, k % n_s
+        p4 = _phi4_samples(n_s)
+        local = np.linspace(p4[np.maximum(j - 1, 0)], p4[np.minimum(j + 1, n_s - 1)], OPTIMUM_REFINE, axis=1)
+        fine = _solutions(path, local)  # (N, 2 m, 4): the best sample's branch is half of it
+        m = OPTIMUM_REFINE
+        own = np.where((branch == 0)[:, None, None], fine[:, :m], fine[:, m:])
+        best = np.minimum(best, _residual_min(own, goal)[0])  # inf for both where unreachable
+    return np.where(np.isfinite(best), best, np.nan)
+
+
+#: samples between the best self-motion sample's neighbours in :func:`goal_optimum`'s refinement
+OPTIMUM_REFINE = 201
+
+
+def _residual_min(T, goal):
+    """The smallest ``|residual|`` (N,) over the candidate solutions ``T`` (N, K, 4) (inf where none), and its index."""
     res = np.abs(goal_residual(np.nan_to_num(T), goal))
     res[np.isnan(T[..., 0])] = np.inf
-    best = res.min(axis=1)
-    return np.where(np.isfinite(best), best, np.nan)
+    return res.min(axis=1), res.argmin(axis=1)
 
 
 def _feasible_tol(goal):

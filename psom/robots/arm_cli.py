@@ -19,14 +19,18 @@ MODE_CHOICES = arm.MODES + ("all",)
 SCHEDULE_CHOICES = arm.SCHEDULES + ("both",)
 
 
+#: angle mode's joint and angle (degrees) unless --joint / --angle say otherwise
+DEFAULT_JOINT, DEFAULT_ANGLE = "4", "75"
+
+
 def add_arguments(parser):
     parser.add_argument("--mode", default="all", metavar="|".join(MODE_CHOICES),
                         help="which redundancy resolution to run (default: all)")
     parser.add_argument("--schedule", default="both", metavar="|".join(SCHEDULE_CHOICES),
                         help="soft-goal weights fixed, decaying to 0 during the search, or both (default: both)")
     parser.add_argument("--points", default="120", metavar="N", help="points on the ellipse (default 120, at least 8)")
-    parser.add_argument("--joint", default="4", metavar="J", help="angle mode: the given joint, 2, 3 or 4 (default 4)")
-    parser.add_argument("--angle", default="75", metavar="DEG", help="angle mode: its angle in degrees (default 75)")
+    parser.add_argument("--joint", metavar="J", help="angle mode: the given joint, 2, 3 or 4 (default 4)")
+    parser.add_argument("--angle", metavar="DEG", help="angle mode: its angle in degrees (default 75)")
     parser.add_argument("--nodes", default="chebyshev", metavar="|".join(arm.NODE_KINDS),
                         help="node placement per joint axis (default chebyshev)")
     parser.add_argument("--no-baseline", action="store_true", help="skip the damped-least-squares baseline")
@@ -55,13 +59,19 @@ def _parse(args):
     points = _number(args.points, "points", int)
     if not 8 <= points <= 100_000:
         raise UsageError(f"--points must lie in 8..100000, got {points}")
-    joint = _number(args.joint, "joint", int)
+    given = [f"--{name}" for name in ("joint", "angle") if getattr(args, name) is not None]
+    if mode not in ("angle", "all") and given:  # they were checked, and then dropped without a word
+        print(f"psom arm: note: {' and '.join(given)} appl{'y' if len(given) > 1 else 'ies'} to angle mode only: "
+              f"ignored in {mode} mode",
+              file=sys.stderr)
+        args.joint = args.angle = None
+    joint = _number(DEFAULT_JOINT if args.joint is None else args.joint, "joint", int)
     if joint not in (2, 3, 4):
         raise UsageError(f"--joint must be 2, 3 or 4, got {joint}")
-    angle = _number(args.angle, "angle")
+    angle = _number(DEFAULT_ANGLE if args.angle is None else args.angle, "angle")
     lo, hi = arm._ranges_deg()[joint - 1]
-    if not lo <= angle <= hi:
-        raise UsageError(f"--angle {angle:g} lies outside theta{joint}'s range [{lo:g}, {hi:g}] deg")
+    if not lo <= angle <= hi:  # the value as given: 100.0001 read "100" beside the limit 100
+        raise UsageError(f"--angle {args.angle or DEFAULT_ANGLE} lies outside theta{joint}'s range [{lo:g}, {hi:g}] deg")
     figure = args.figure
     if figure is not None:
         check_figure(figure, args.force)

@@ -343,3 +343,16 @@ def test_baseline_and_report_arguments_are_checked():
 def test_self_motion_needs_two_samples():
     with pytest.raises(ValueError, match="n must be >= 2"):   # n = 1 sampled one end of the phi4 range only
         arm.self_motion(arm.elliptical_path(3), n=1)
+
+
+def test_goal_optimum_is_refined_below_its_samples():
+    # the sampled minimum stood up to 0.03 deg above the exact one: above what the DLS baseline reached
+    # (a review: flat 6.1304 against 6.1199 deg; angle mode, attainable everywhere, 0.036 deg)
+    path = arm.elliptical_path(12)
+    angle = arm.goal_optimum(path, arm.mode_goal("angle"))
+    assert np.all(angle < 1e-3)
+    flat = arm.goal_optimum(path, arm.mode_goal("flat"))
+    dense = arm.goal_optimum(path, arm.mode_goal("flat"), n=36001)  # ten times the samples, as a reference
+    assert np.all(flat <= dense + 1e-3)
+    unrefined = arm._residual_min(arm.self_motion(path), arm.mode_goal("flat"))[0]
+    assert np.all(flat <= unrefined) and np.max(unrefined - flat) > 1e-3

@@ -70,3 +70,15 @@ def test_bad_input_exits_2_with_one_line(argv, message, capsys):
     err = capsys.readouterr().err
     assert message in err
     assert err.count("\n") == 1 and err.startswith("psom arm: error:")
+
+
+def test_angle_options_outside_angle_mode_are_noted_not_checked(capsys):
+    # --angle 200 in flat mode was refused for theta4's range, --angle 30 dropped without a word (a review)
+    assert main(["arm", "--mode", "flat", "--points", "8", "--no-baseline", "--angle", "200", "--json"]) == 0
+    assert "--angle applies to angle mode only: ignored in flat mode" in capsys.readouterr().err
+    assert main(["arm", "--mode", "lazy", "--points", "8", "--no-baseline", "--joint", "2", "--angle", "30",
+                 "--json"]) == 0
+    assert "--joint and --angle apply to angle mode only" in capsys.readouterr().err
+    # the refused value as given, not rounded onto the limit
+    assert main(["arm", "--mode", "angle", "--joint", "3", "--angle", "100.0001"]) == 2
+    assert "--angle 100.0001 lies outside theta3's range [0, 100] deg" in capsys.readouterr().err
