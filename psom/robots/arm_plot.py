@@ -85,7 +85,9 @@ def panels_figure(panels, path, fname, ncols=None, title=None, panel_size=2.6, d
         draw_track(ax, theta, path, name)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.03, top=0.80 if title else 0.84, wspace=0.0, hspace=0.22)
+    # a column of panels needs more room between rows for the two-line titles
+    hspace = 0.22 if ncols >= 3 else 0.32
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.03, top=0.80 if title else 0.84, wspace=0.0, hspace=hspace)
     with atomic_path(fname) as tmp:  # a figure half written is never left at ``fname``
         fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)
@@ -116,4 +118,6 @@ def report_figure(report, tracks, path, fname):
             line.append((_panel_title(row), tracks[key].theta) if row is not None else (None, None))
         if any(th is not None for _, th in line):
             rows.extend(line)
-    return panels_figure(rows, path, fname, ncols=len(modes))
+    # one or two modes: larger panels (one mode at the default size was a 208 px wide strip)
+    few = len(modes) < 3
+    return panels_figure(rows, path, fname, ncols=len(modes), panel_size=3.6 if few else 2.6, dpi=120 if few else 80)
