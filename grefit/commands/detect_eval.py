@@ -22,7 +22,8 @@ def add_arguments(p):
 
 def _load(cls, path, what):
     if path is not None and not os.path.isfile(path):
-        raise UsageError(f"--{what}: no such file: {path}")
+        raise UsageError(f"--{what}: {path} is a folder, not a weights file" if os.path.isdir(path)
+                         else f"--{what}: no such file: {path}")
     try:
         return cls.load(path)
     except FileNotFoundError as e:

@@ -1,7 +1,8 @@
 """Fingertip detection, stage 1 of GREFIT: a coarse-to-fine CNN and the paper's LLM baseline.
 
-* :class:`CNNDetector` (default): whole image at 1/8 -> hand, visibility and
-  coarse tips; full-resolution crops -> sub-pixel tips by soft-argmax.
+* :class:`CNNDetector` (default): whole image at 1/4 -> hand, visibility and
+  coarse tips; half-resolution crops round them -> mid-stage tips;
+  full-resolution crops -> sub-pixel tips by soft-argmax (docs/detection.md).
 * :class:`LLMDetector`: Gabor jets + Local Linear Map nets, coarse to fine.
 
 Both load their committed weights from ``data/`` (``load(path=None)``) and

@@ -381,7 +381,20 @@ class _Traced:
 
 
 class CNNDetector:
-    """Coarse-to-fine CNN fingertip detector (see the module docstring)."""
+    """Coarse-to-fine CNN fingertip detector (see the module docstring).
+
+    Parameters
+    ----------
+    coarse, mid, fine : torch.nn.Module
+        The three stages (:meth:`load` reads them from the trained weights);
+        ``mid`` may be None (crops go straight to the fine stage).
+    threads : int, optional
+        torch threads for detection.  torch's thread count is one setting
+        for the whole process: each :meth:`detect` sets it
+        (``torch.set_num_threads``) and leaves it so.  None or 0: torch's own.
+    coarse_radius, fine_passes, recentre_px, ambiguity_gap : optional
+        As the module constants of the same names (upper case).
+    """
 
     def __init__(self, coarse, mid, fine, threads=None, coarse_radius=COARSE_RADIUS, fine_passes=FINE_PASSES,
                  recentre_px=RECENTRE_PX, ambiguity_gap=AMBIGUITY_GAP):
@@ -410,7 +423,10 @@ class CNNDetector:
 
     @classmethod
     def load(cls, path=None, threads=None, **options):
-        """Load the weights written by ``tools/train_detector.py`` (default: the committed ones)."""
+        """Load the weights written by ``tools/train_detector.py`` (default: the committed ones).
+
+        ``threads`` and ``options``: as the constructor's.
+        """
         path = DEFAULT_WEIGHTS if path is None else os.fspath(path)
         if not os.path.exists(path):
             raise FileNotFoundError(f"no CNN detector weights at {path}: run tools/train_detector.py")

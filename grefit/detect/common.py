@@ -51,6 +51,11 @@ def as_batch(images, min_size=1):
     smaller than ``min_size`` pixels on a side (where the detector's crops
     would not fit).
     """
+    if images is None or isinstance(images, (str, bytes, os.PathLike)):  # a path is no image: read it first
+        raise TypeError(f"images must be an (H, W, 3) uint8 RGB array or a batch of them, got "
+                        f"{type(images).__name__} (read files with cv2.imread and convert BGR to RGB)")
+    if isinstance(images, (list, tuple)) and len(images) == 0:  # as the empty (0, H, W, 3) array: no frames
+        return np.zeros((0, min_size, min_size, 3), np.uint8)
     try:
         a = np.asarray(images)
     except ValueError:  # a ragged list: images of different sizes
@@ -60,7 +65,12 @@ def as_batch(images, min_size=1):
     if a.ndim == 3:
         a = a[None]
     if a.ndim != 4 or a.shape[-1] != 3:
-        hint = " (grey or RGBA images: convert to RGB, e.g. cv2.cvtColor)" if a.ndim in (2, 4) else ""
+        if a.ndim == 4 and a.shape[1] == 3 and a.shape[-1] != 3:
+            hint = " (channels first: transpose to channels last, e.g. np.moveaxis(images, -3, -1))"
+        elif a.ndim in (2, 4):
+            hint = " (grey or RGBA images: convert to RGB, e.g. cv2.cvtColor)"
+        else:
+            hint = ""
         raise ValueError(f"images must be (H, W, 3) or (B, H, W, 3) RGB, got shape {shape}{hint}")
     if a.dtype != np.uint8:
         raise ValueError(f"images must be uint8, got {a.dtype}")

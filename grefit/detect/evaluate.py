@@ -160,7 +160,15 @@ def evaluate(detectors, n=200, seed=EVAL_SEED, progress=False):
     """
     import torch
 
-    torch.set_num_threads(2)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)  # the 2-core figures; the caller's setting is restored
+    try:
+        return _evaluate(detectors, n, seed, progress)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _evaluate(detectors, n, seed, progress):
     images, tips, visible, hand = heldout_set(n, seed, progress=progress)
     todo = detectors
     if progress:

@@ -406,3 +406,31 @@ def test_palm_pose_perturbed_takes_a_seed():
     np.testing.assert_array_equal(a.t, b.t)
     with pytest.raises(TypeError, match="rng must be"):
         pose.perturbed("5")
+
+
+def test_detector_inputs_of_a_review(tmp_path, capsys):
+    import torch
+
+    from grefit.cli import main
+    from grefit.detect import CNNDetector
+    from grefit.detect.evaluate import evaluate
+
+    with pytest.raises(TypeError, match="got str .*cv2.imread"):
+        as_batch("frame.png")
+    with pytest.raises(TypeError, match="got NoneType"):
+        as_batch(None)
+    assert as_batch([], min_size=96).shape[0] == 0  # as an empty (0, H, W, 3) array: no frames
+    with pytest.raises(ValueError, match="channels first"):
+        as_batch(np.zeros((3, 480, 640), np.uint8))
+    det = CNNDetector.load()
+    assert det.detect([]).xy.shape == (0, 5, 2)
+    # detect-eval's 2-core setting no longer outlives it
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        evaluate([("cnn", det)], n=2, seed=5)
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+    assert main(["detect-eval", "--n", "2", "--cnn", str(tmp_path)]) == 2
+    assert "is a folder, not a weights file" in capsys.readouterr().err
