@@ -100,6 +100,27 @@ def _note_uncoupled(angles, hand, mono, path):
               f"(a tip off the coupling is refused, and its digit falls back to the rest posture)", file=sys.stderr)
 
 
+#: below this share of the visible tips measured, evaluate says so (as process does)
+FEW_MEASURED = 1 / 3
+
+
+def _note_few_measured(s):
+    """A note on stderr where no tip was visible, or few of the visible ones were measured.
+
+    The means are then over a few tips only (an independent review: a palm
+    turned 60 deg, beyond the detector's training, read 1.15 mm from 12 of
+    553 visible tips without a word).
+    """
+    views = "the left view" if s["mode"] == "mono" else "both views"
+    if s["n_visible_tips"] == 0:
+        print(f"grefit evaluate: note: no fingertip is visible in {views} in any posture: does the hand lie "
+              f"outside the views (check --rig and --palm)?", file=sys.stderr)
+    elif s["n_measured"] < FEW_MEASURED * s["n_visible_tips"]:
+        print(f"grefit evaluate: note: only {s['n_measured']} of the {s['n_visible_tips']} visible tips were "
+              f"measured: the figures describe those few (is the rig or palm placement far from the detector's "
+              f"training, or the hand mostly closed?)", file=sys.stderr)
+
+
 def run(args):
     import numpy as np
 
@@ -144,6 +165,7 @@ def run(args):
     except RenderError as e:
         raise UsageError(str(e)) from None
     summary["hand_length_mm"] = hand.hand_length_mm
+    _note_few_measured(summary)
     # what the figures came from: a saved summary is traceable to its rig and postures
     summary["inputs"] = {"postures": args.postures, "n": None if args.postures else args.n,
                          "seed": args.seed, "rig": args.rig or "data/rig.yaml",

@@ -443,3 +443,23 @@ def test_evaluate_postures_names_an_empty_batch():
 
     with pytest.raises(ValueError, match="angles holds no postures"):
         evaluate_postures(np.zeros((0, 20)), default_rig(), default_palm_pose(), detector="oracle")
+
+
+def test_evaluate_notes_a_hand_outside_the_views_and_few_measured(tmp_path, capsys):
+    # a hand wholly outside the views read "n/a" everywhere without a word (a review)
+    (tmp_path / "palm.json").write_text(json.dumps({"R": [[1, 0, 0], [0, -1, 0], [0, 0, -1]],
+                                                    "t": [0.6, 0.095, 0.37]}))
+    rc, cap = run(["evaluate", "--n", "2", "--detector", "oracle", "--quiet", "--palm", str(tmp_path / "palm.json")],
+                  capsys)
+    assert rc == 0 and "no fingertip is visible in both views" in cap.err, cap.err
+    rc, cap = run(["evaluate", "--n", "2", "--detector", "oracle", "--quiet"], capsys)
+    assert rc == 0 and "note" not in cap.err
+
+
+def test_evaluate_notes_few_measured_tips(capsys):
+    from grefit.commands.evaluate import _note_few_measured
+
+    _note_few_measured({"mode": "stereo", "n_visible_tips": 553, "n_measured": 12})
+    assert "only 12 of the 553 visible tips were measured" in capsys.readouterr().err
+    _note_few_measured({"mode": "mono", "n_visible_tips": 553, "n_measured": 400})
+    assert capsys.readouterr().err == ""
