@@ -194,18 +194,19 @@ def posture_from_mapping(mapping, where, hand=None):
     hand = hand or HandModel()
     if not isinstance(mapping, dict):
         raise UsageError(f"{where}: expected an object mapping joint names to degrees")
-    if not any(k in JOINT_NAMES for k in mapping) and any(
-            isinstance(v, (int, float, list)) and not isinstance(v, bool) for v in mapping.values()):
-        # {"0": 30, ...} or {"angles": [...]}: values under no joint name were read as the flat open hand
-        shown = ", ".join(repr(k) for k in list(mapping)[:3]) + (", ..." if len(mapping) > 3 else "")
-        raise UsageError(f"{where}: no joint name among its keys ({shown}); expected names such as "
-                         f"{JOINT_NAMES[0]!r} (grefit hand --json lists them)")
     try:
         a = hand.angles_from_dict(mapping)
     except KeyError as e:
         raise UsageError(f"{where}: {e.args[0]}") from None
     except ValueError as e:
         raise UsageError(f"{where}: {e}") from None
+    # after angles_from_dict: a misspelt joint name gets its nearest name there
+    if not any(k in JOINT_NAMES for k in mapping) and any(
+            isinstance(v, (int, float, list)) and not isinstance(v, bool) for v in mapping.values()):
+        # {"0": 30, ...} or {"angles": [...]}: values under no joint name were read as the flat open hand
+        shown = ", ".join(repr(k) for k in list(mapping)[:3]) + (", ..." if len(mapping) > 3 else "")
+        raise UsageError(f"{where}: no joint name among its keys ({shown}); expected names such as "
+                         f"{JOINT_NAMES[0]!r} (grefit hand --json lists them)")
     check_limits(a, where, hand)
     return a
 
