@@ -86,7 +86,8 @@ def tables(rows, summary):
         s = summary.get(test, {})
         if "nrms_ratio" in s:
             out += ["", f"NRMS ratio best baseline / PSOM: **{s['nrms_ratio']:.1f}×** "
-                        f"({s['best_baseline_nrms']['method']}; paper 11.6×); mean Cartesian error ratio: "
+                        f"({s['best_baseline_nrms']['method']}; thesis Table 8.1, its best MLP 3-50-3: 11.6×); mean Cartesian "
+                        f"error ratio: "
                         f"**{s['error_ratio']:.2f}×** ({s['best_baseline_error']['method']})."]
             c = s.get("chebyshev_3x3x3")
             if c:
