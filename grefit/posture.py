@@ -36,9 +36,9 @@ measurements to angles without that bias (``k = 0``: plain fingertips).
 
 Node placement: Chebyshev zeros per axis by default (REFERENCE.md: they damp
 the Runge oscillation of the Lagrange basis at the border and cost nothing);
-the search box is the node range widened by ``margin`` of its span, which
-covers the joint limits, and the angles are clipped to the limits afterwards
-(bounded search).
+the search box is the node range widened on each axis to the joint limits
+(bounded search; the angles are clipped to the limits afterwards only
+against rounding).
 """
 
 from __future__ import annotations
@@ -215,12 +215,14 @@ class HandPosture:
         Grid nodes over abduction x first flexion x second flexion.
     node_kind : {"chebyshev", "equidistant"}
     margin : float, optional
-        Search-box margin (fraction of each axis' node span).  Default: just
-        enough for the box to reach the joint limits on every axis (Chebyshev
-        zeros lie inside the range); a wider box lets the best match stray
-        where the interpolation is poorest, beyond the outer nodes, and be
-        clipped back (0.1 gave single errors of 2.8 mm, this 0.30 mm at most
-        over 3 x 1000 random postures).
+        Search-box margin (fraction of each axis' node span).  Default: on
+        each axis just enough for the box to reach the joint limits
+        (Chebyshev zeros lie inside the range), so that the search ends
+        within them; a wider box lets the best match stray where the
+        interpolation is poorest, beyond the outer nodes, and be clipped
+        back (0.1 gave single errors of 2.8 mm; one margin for all three
+        axes 0.73 mm; the box at the limits 0.30 mm at most over 6 x 1000
+        random postures).
     search : dict, optional
         Keyword arguments of :meth:`psom.PSOM.complete` (default :data:`SEARCH`).
     rig, palm_pose : optional
@@ -291,10 +293,15 @@ class HandPosture:
             self._doff = float(rect.P1[0, 2] - rect.P2[0, 2])
         unit_axes = [make(n, 0.0, 1.0) for n in self.nodes]
         if margin is None:
-            margin = max(float(a[0] / (a[-1] - a[0])) for a in unit_axes)
+            # per axis, so that the box is the joint limits on each: one margin for all (the 4-node axes')
+            # let the 5-node axis stray beyond its limits, where the answer was clipped back afterwards and
+            # a better one within them missed (bench_posture seed 3: 0.73 mm max, now 0.30)
+            margin = np.array([float(a[0] / (a[-1] - a[0])) for a in unit_axes])
         elif not is_real(margin):  # "a" was float()'s error
             raise ValueError(f"margin must be a number (a fraction of each axis' node span), got {margin!r}")
-        self.margin = float(margin)
+        else:
+            margin = float(margin)
+        self.margin = margin
         self.nets = []
         for f in range(5):
             lim = _free_limits(self.limits, f)

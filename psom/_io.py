@@ -6,7 +6,7 @@ Layout (every entry a plain numpy array, readable without this package)::
     kind      str    "PSOM" or "LocalPSOM"
     weights   (n_1, ..., n_m, d) float64   reference vectors
     axis_0 … axis_{m-1}   (n_i,) float64  node coordinates per axis
-    margin    float64  search-box margin (fraction of each axis' span)
+    margin    float64  search-box margin (fraction of each axis' span), () or (m,)
     window    int64    LocalPSOM only: nodes per axis of the sub-grid
     max_shifts int64   LocalPSOM only, optional (default 4): window moves per trial
 """
@@ -110,7 +110,7 @@ def load(path):
         raise ValueError(f"path {path!r}: {FORMAT} file lacks {', '.join(missing)}")
     axes = [data[f"axis_{i}"] for i in range(m)]
     kind = _text(data["kind"])
-    margin = _scalar(data, "margin", path)
+    margin = data["margin"] if np.ndim(data["margin"]) == 1 else _scalar(data, "margin", path)  # one per axis, or one
     if kind not in ("PSOM", "LocalPSOM"):
         raise ValueError(f"unknown network kind {kind!r} in {path!r}")
     try:

@@ -33,9 +33,11 @@ class PSOM:
         off the manifold; README, psom section).
     weights : (n_1, ..., n_m, d) float array
         The reference vectors (training samples) at the grid nodes.
-    margin : float, default 0.1
+    margin : float or (m,) floats, default 0.1
         The search box in ``S``: each axis' node range widened by this
-        fraction of its span on both sides.
+        fraction of its span on both sides (one fraction per axis where
+        given as m numbers: e.g. a box that ends exactly at joint limits
+        lying beyond Chebyshev nodes of different counts).
 
     Attributes
     ----------
@@ -50,7 +52,7 @@ class PSOM:
     def __init__(self, axes, weights, margin=0.1):
         self._axes = tuple(_read_only(a) for a in validate_axes(axes))
         self._weights = _read_only(_validate_weights(weights, self._axes))
-        self.margin = margin
+        self.margin = margin  # after the axes: a per-axis margin is checked against their number
         self._prepare()
 
     def __setstate__(self, state):
@@ -59,6 +61,7 @@ class PSOM:
         self.__dict__.update(state)
         self._axes = tuple(_read_only(a) for a in self._axes)
         self._weights = _read_only(self._weights)
+        self._margin = _validate_margin(self._margin, len(self._axes))  # a per-axis array locked again
         self._prepare()
 
     # The network's state is derived from axes and weights: edited in place
@@ -81,12 +84,12 @@ class PSOM:
 
     @property
     def margin(self):
-        """float >= 0: the search box's margin, a fraction of each axis' span."""
+        """float >= 0 or (m,) floats >= 0 (read-only array): the search box's margin, a fraction of each axis' span."""
         return self._margin
 
     @margin.setter
     def margin(self, value):
-        self._margin = _validate_margin(value)
+        self._margin = _validate_margin(value, len(self._axes))
 
     # -- construction -----------------------------------------------------
 
@@ -228,7 +231,7 @@ class PSOM:
             vanish for 2 % more time) and, for a strongly nonlinear map, raise
             ``max_restarts`` (e.g. 30); ``cost`` of the result tells the
             cases apart.
-        margin : float, optional
+        margin : float or (m,) floats, optional
             Overrides the network's search-box margin for this call.
 
         Returns
@@ -246,7 +249,7 @@ class PSOM:
         max_iter, max_restarts = integer(max_iter, "max_iter", 0), integer(max_restarts, "max_restarts", 0)
         tol, ftol, restart_cost = (_non_negative(v, name) for v, name in
                                    ((tol, "tol"), (ftol, "ftol"), (restart_cost, "restart_cost")))
-        margin = self.margin if margin is None else _validate_margin(margin)
+        margin = self.margin if margin is None else _validate_margin(margin, self.m)
         span = self._a_hi - self._a_lo
         lo, hi = self._a_lo - margin * span, self._a_hi + margin * span
 
@@ -938,8 +941,16 @@ def _non_negative(v, name):
     return v
 
 
-def _validate_margin(margin):
-    margin = real_number(margin, "margin")  # not float(): that takes "0.1" and True
-    if not np.isfinite(margin) or margin < 0:
-        raise ValueError(f"margin must be finite and >= 0, got {margin}")
-    return margin
+def _validate_margin(margin, m):
+    """A float, or a read-only (m,) array for one margin per axis; finite and >= 0."""
+    if np.ndim(margin) == 0:
+        margin = real_number(margin, "margin")  # not float(): that takes "0.1" and True
+        if not np.isfinite(margin) or margin < 0:
+            raise ValueError(f"margin must be finite and >= 0, got {margin}")
+        return margin
+    a = real_array(margin, "margin")
+    if a.shape != (m,):
+        raise ValueError(f"margin must be one number or one per axis, shape ({m},), got shape {a.shape}")
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"margin must be finite and >= 0 on every axis, got {a.tolist()}")
+    return _read_only(a.astype(float))

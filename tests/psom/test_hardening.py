@@ -221,7 +221,7 @@ def _npz(path, **kw):
     (dict(kind=None), "lacks kind"),
     (dict(weights=None), "lacks weights"),
     (dict(axis_2=np.arange(3.0)), "lacks axis_1"),
-    (dict(margin=np.array([0.1, 0.2])), "margin must be a single number"),
+    (dict(margin=np.array([0.1, 0.2])), "margin must be one number or one per axis"),
     (dict(kind=np.array("LocalPSOM")), "lacks window"),
     (dict(kind=np.array("LocalPSOM"), window=np.array(2.5)), "window must be a single integer"),
 ])
@@ -471,3 +471,30 @@ def test_an_overflowing_query_is_flagged_without_warnings(net, engine):
         warnings.simplefilter("error")  # numpy's overflow warnings came from the numpy engine only
         res = net.complete([1e160, np.nan, np.nan, 0.2], p=[1, 0, 0, 1])
     assert np.isinf(res.cost) and not res.converged and res.outside
+
+
+def test_a_margin_per_axis(tmp_path):
+    # a box that ends exactly at limits beyond Chebyshev nodes of different counts needs one margin per axis
+    axes = [psom.chebyshev_nodes(4, 0, 1), psom.chebyshev_nodes(5, 0, 1)]
+    net = psom.PSOM.from_function(axes, lambda s: np.c_[s, s[:, 0] + s[:, 1] ** 2])
+    m = [a[0] / (a[-1] - a[0]) for a in axes]
+    net.margin = m
+    lo, hi = net.box
+    np.testing.assert_allclose(lo, [0, 0], atol=1e-15)
+    np.testing.assert_allclose(hi, [1, 1], atol=1e-15)
+    assert not net.margin.flags.writeable
+    # the search stays in that box: a target beyond the limits ends on them
+    res = net.complete([np.nan, np.nan, 2.5], [0, 0, 1])
+    assert np.all(res.s >= lo - 1e-12) and np.all(res.s <= hi + 1e-12) and res.outside
+    np.testing.assert_allclose(net.complete([np.nan, np.nan, 2.5], [0, 0, 1], margin=m).s, res.s)
+    path = tmp_path / "net.npz"
+    psom.save(net, path)
+    back = psom.load(path)
+    np.testing.assert_array_equal(back.margin, net.margin)
+    import pickle
+
+    assert not pickle.loads(pickle.dumps(net)).margin.flags.writeable
+    for bad, err in (([0.1], ValueError), ([0.1, -1], ValueError), ([0.1, np.nan], ValueError),
+                     (["a", "b"], TypeError)):
+        with pytest.raises(err, match="margin"):
+            net.margin = bad

@@ -108,12 +108,19 @@ def test_network_does_not_share_the_callers_axis_arrays():
     np.testing.assert_array_equal(net.manifold(s), before)
 
 
-@pytest.mark.parametrize("margin", ["0.1", True, [0.1]])
+@pytest.mark.parametrize("margin", ["0.1", True])
 def test_margin_must_be_a_number(net, margin):
     with pytest.raises(TypeError, match="margin must be a number"):
         psom.PSOM(net.axes, net.weights, margin=margin)
     with pytest.raises(TypeError, match="margin must be a number"):
         net.complete(np.zeros(5), np.ones(5), margin=margin)
+
+
+def test_margin_per_axis_must_have_one_per_axis(net):
+    with pytest.raises(ValueError, match=r"margin must be one number or one per axis, shape \(2,\)"):
+        psom.PSOM(net.axes, net.weights, margin=[0.1])
+    with pytest.raises(ValueError, match="one per axis"):
+        net.complete(np.zeros(5), np.ones(5), margin=[0.1, 0.1, 0.1])
 
 
 @pytest.mark.parametrize("cls, engine", [(psom.PSOM, "Numba"), (psom.PSOM, None), (psom.LocalPSOM, "numba"),
