@@ -300,3 +300,19 @@ def test_tracker_takes_one_frame_unbatched(hand):
         assert res.angles_deg.shape == (20,) and res.found.shape == (5,) and res.s.shape == (5, 3)
         np.testing.assert_allclose(res.angles_deg, batched.angles_deg[b], atol=1e-9)
         np.testing.assert_allclose(res.tips_hand, tips[b], atol=2e-3)  # metres: the FK of the answer is the input
+
+
+def test_the_search_box_is_the_joint_limits_on_every_axis(hand):
+    # one margin for all three axes (the 4-node axes') let the 5-node axis' search stray beyond its limits and be
+    # clipped back: a thumb of bench_posture's seed 2 ended 0.70 mm off under the thorough search, 0.04 by default
+    from grefit.evaluation import random_test_postures
+
+    hp = HandPosture(hand)
+    lo, hi = hp.net.box
+    np.testing.assert_allclose(lo, 0.0, atol=1e-12)
+    np.testing.assert_allclose(hi, 1.0, atol=1e-12)
+    tips = hand.fingertips(random_test_postures(1000, 2, hand)[77])
+    thorough = HandPosture(hand, search={"max_iter": 50, "tol": 1e-10, "max_restarts": 4, "restart_cost": 1e-8})
+    for solver in (hp, thorough):
+        err = 1000 * np.linalg.norm(solver.solve(tips).tips_hand - tips, axis=1)
+        assert err.max() < 0.31, err
