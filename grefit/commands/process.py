@@ -301,7 +301,13 @@ def write_outputs(out, rows, summary, hand, extra_files=()):
 
 
 def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=True, hand=None):
-    """The left input (tips marked) beside the rendered reconstruction (of ``hand``, default 185 mm) at ``path``."""
+    """The left input beside the rendered reconstruction (of ``hand``, default 185 mm) at ``path``.
+
+    On the input, the model's fingertips at the recovered angles: a green
+    circle where the tip was measured in that frame, a small red cross where
+    its digit holds earlier angles (or the rest posture's, before its first
+    measurement); a frame without a hand says so and marks nothing.
+    """
     import cv2
 
     from ..render import Renderer
@@ -310,7 +316,8 @@ def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=
 
     w, h = rig.image_size
     renderer = Renderer(w, h, hand=hand)
-    it = zip(read_left_frames(left_video, side_by_side), rows["angles_deg"], rows["found"], rows["frames"])
+    it = zip(read_left_frames(left_video, side_by_side), rows["angles_deg"], rows["found"], rows["frames"],
+             rows["hand"])
     if progress:
         from tqdm import tqdm
 
@@ -319,16 +326,19 @@ def render_video(path, left_video, side_by_side, rows, rig, palm, fps, progress=
     tips_px = rig.project(rows["tips_cam"].reshape(-1, 3), "left").reshape(-1, 5, 2)
     fps = fps if 0 < fps <= 1000 else 30.0  # a container's odd rate (0, or 90000 time-base ticks): mp4v refuses it
     with VideoSink(path, fps, (2 * w, h), pad=True) as sink:  # an odd height is padded by a row
-        for i, (frame, angles, found, fr) in enumerate(it):
+        for i, (frame, angles, found, fr, seen) in enumerate(it):
             view = renderer.render(angles, rig, "left", palm).rgb
             left = np.ascontiguousarray(frame)
-            for f in range(5):
+            for f in range(5 if seen else 0):  # a held digit's circle floated where no tip was (a review)
                 if not np.all(np.isfinite(tips_px[i, f])):  # a tip at or behind the camera has no pixel
                     continue
-                u, v = np.round(tips_px[i, f]).astype(int)
-                colour = (40, 220, 60) if found[f] else (230, 40, 40)
-                cv2.circle(left, (int(u), int(v)), 5, colour, 2, lineType=cv2.LINE_AA)
-            cv2.putText(left, f"frame {int(fr)}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+                u, v = (int(c) for c in np.round(tips_px[i, f]))
+                if found[f]:
+                    cv2.circle(left, (u, v), 5, (40, 220, 60), 2, lineType=cv2.LINE_AA)
+                else:
+                    cv2.drawMarker(left, (u, v), (230, 40, 40), cv2.MARKER_TILTED_CROSS, 7, 1, cv2.LINE_AA)
+            label = f"frame {int(fr)}" + ("" if seen else ": no hand")
+            cv2.putText(left, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
             sink.write(np.hstack([left, view]))
             n += 1
     return n

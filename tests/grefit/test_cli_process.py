@@ -606,3 +606,26 @@ def test_a_signal_while_the_outputs_are_renamed_leaves_them_complete_and_no_chec
     assert rc == 130  # the signal still counts, once the step is done
     assert len(read_csv(out / "angles.csv")) == N and (out / "summary.json").exists()
     assert not (out / ".partial").exists()
+
+
+def test_the_reconstruction_video_marks_nothing_in_a_frame_without_a_hand(clip, tmp_path):
+    # a held digit's red circle floated in the background, and frames without a hand were marked all the same
+    from grefit.commands._inputs import load_palm_pose, load_rig
+    from grefit.hand import HandModel
+
+    hand = HandModel()
+    n = 3
+    angles = np.zeros((n, 20))
+    tips_cam = load_palm_pose(None).apply(hand.fingertips(angles).reshape(-1, 3)).reshape(n, 5, 3)
+    rows = {"angles_deg": angles, "found": np.ones((n, 5), bool), "frames": np.arange(n),
+            "hand": np.array([False, True, True]), "tips_cam": tips_cam}
+    out = tmp_path / "rec.mp4"
+    assert process_cmd.render_video(out, str(clip / "left.mp4"), False, rows, load_rig(str(clip / "rig.yaml")),
+                                    load_palm_pose(None), 30.0, progress=False, hand=hand) == n
+    cap = cv2.VideoCapture(str(out))
+    greens = []
+    for _ in range(n):
+        ok, frame = cap.read()
+        b, g, r = (frame[:, :640, k].astype(int) for k in range(3))
+        greens.append(int(((g > 170) & (r < 110) & (b < 130)).sum()))
+    assert greens[0] == 0 and greens[1] > 20 and greens[2] > 20, greens
