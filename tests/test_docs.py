@@ -25,7 +25,8 @@ def _from_root(text):
 
 @pytest.mark.parametrize("start, end, source", [
     ("## psom: the library", "## The hydraulic robot finger", lambda: _doc("psom.md")),
-    ("## The hydraulic robot finger", "## One network, five ways", lambda: _doc("finger.md").split("\n", 1)[1]),
+    ("## The hydraulic robot finger", "## One network, five ways",
+     lambda: _from_root(_doc("finger.md").split("\n", 1)[1])),
     ("## One network, five ways", "## GREFIT: the synthetic", lambda: _from_root(_doc("arm.md"))),
     ("## Fingertip detection (stage 1)", None, lambda: _from_root(_doc("detection.md") + "\n" + _doc("pipeline.md"))),
 ])
