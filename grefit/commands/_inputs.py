@@ -248,7 +248,7 @@ def note_radians(angles, path):
     peak = float(np.max(np.abs(angles)))
     if 0 < peak <= np.pi:
         print(f"note: {path}: every angle lies within ±{np.pi:.4g} (largest {peak:g}): the angles are read as "
-              "degrees; if they are radians, multiply by 180/pi", file=sys.stderr)
+              "degrees (a nearly open hand looks so too); if they are radians, multiply by 180/pi", file=sys.stderr)
 
 
 def load_angles_csv(path, hand=None):
@@ -262,7 +262,7 @@ def load_angles_csv(path, hand=None):
         with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: a spreadsheet's byte-order mark
             reader = csv.DictReader(fh)
             header = [h.strip() for h in (reader.fieldnames or [])]
-            rows = list(reader)
+            rows = [(reader.line_num, r) for r in reader]  # the file's line: DictReader skips blank lines
     except FileNotFoundError:
         raise UsageError(f"angles file not found: {path}") from None
     except (OSError, UnicodeDecodeError, csv.Error) as e:
@@ -278,8 +278,8 @@ def load_angles_csv(path, hand=None):
     if not rows:
         raise UsageError(f"{path}: no rows")
     frames, angles = [], np.zeros((len(rows), N_JOINTS))
-    for i, row in enumerate(rows):
-        where = f"{path}: row {i + 2}"
+    for i, (line, row) in enumerate(rows):
+        where = f"{path}: line {line}"
         # csv.DictReader keeps a ragged row: surplus values under None, absent ones as None
         if None in row or None in row.values():
             n = len(row) - (None in row) + len(row.get(None) or ()) - sum(v is None for v in row.values())

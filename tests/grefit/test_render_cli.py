@@ -80,7 +80,7 @@ def test_render_refuses_a_ragged_row(tmp_path, capsys, row, n):
     write_csv(tmp_path / "a.csv", [[0, *np.zeros(20)], row])
     assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and f"row 3: {n} values for the 21 columns of the header" in err, err
+    assert err.count("\n") == 0 and f"line 3: {n} values for the 21 columns of the header" in err, err
     assert not (tmp_path / "o.mp4").exists()
 
 
@@ -126,3 +126,14 @@ def test_render_quiet_has_no_progress_bar(tmp_path, capsys):
     assert "render:" in capsys.readouterr().err  # the bar
     assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "b.mp4"), "--quiet"]) == 0
     assert "render:" not in capsys.readouterr().err
+
+
+def test_a_bad_row_is_named_by_its_line_after_blank_lines(tmp_path, capsys):
+    # DictReader skips blank lines: "row 7" for what the file held on line 9 (a review)
+    from grefit.hand import JOINT_NAMES
+
+    lines = ["frame," + ",".join(JOINT_NAMES)] + [f"{i}," + ",".join(["0"] * 20) for i in range(3)]
+    lines += ["", ""] + [f"{i}," + ",".join(["0"] * 20) for i in range(3, 5)] + ["5,abc" + ",0" * 19]
+    (tmp_path / "a.csv").write_text("\n".join(lines) + "\n")
+    assert main(["render", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o.mp4")]) == 2
+    assert "line 9: non-numeric value" in capsys.readouterr().err
