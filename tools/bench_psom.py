@@ -5,12 +5,18 @@ Two cases, both inverse kinematics on the robot demos' manifolds:
 * a 4x4x5 PSOM in 7-D over the hydraulic finger (theta, r and one piston),
   queried with Cartesian targets r only: random reachable ones, ones near the
   workspace borders and ones near the singular fully adducted pose, where the
-  discrete start is poor and restarts matter;
+  discrete start is poor;
 * a 5x5x5x5 PSOM in 10-D over the redundant arm, queried with r only.
 
 The baseline solves each query on the very same manifold with
 ``scipy.optimize.least_squares`` (trust region reflective, analytic Jacobian,
-the same box and the same discrete start node).  Prints one JSON line.
+the loosest tolerance of 1e-8, 1e-10, 1e-12 that ends, on a pilot of the
+queries, no less accurate than psom (:func:`baseline_tolerance`); the same box and the
+same discrete start node, kept 1e-9 inside the box where psom moves a
+border node a third of a node interval inwards), on ``--baseline-queries``
+of the queries spread evenly over the set, so that every kind of query
+counts in its share (the first ones alone were all of the finger's random
+third).  Prints one JSON line.
 
 Usage: python tools/bench_psom.py [--queries N] [--baseline-queries M] [--seed S]
 """
@@ -63,8 +69,26 @@ def psom_rate(net, p, queries, repeats=3):
     return len(queries) / best, res
 
 
-def least_squares_rate(net, p, queries):
-    """One scipy least_squares solve per query from the same discrete start."""
+#: least_squares tolerances tried, loosest first (scipy's default is 1e-8)
+TOLERANCES = (1e-8, 1e-10, 1e-12)
+
+
+def baseline_tolerance(net, p, queries, psom_cost, pilot=20):
+    """The loosest of :data:`TOLERANCES` at which least_squares ends, on a pilot of the queries, at a median
+    cost no higher than psom's on them: the baseline as accurate as psom, and not more (1e-12 drove it on to
+    costs near 1e-27 on the finger, psom's end near 1e-20; 1e-8 left the arm at 1e-15, psom's at 1e-28)."""
+    cols = np.flatnonzero(p > 0)
+    q = queries[:pilot]
+    target = float(np.median(psom_cost[:pilot]))
+    for tol in TOLERANCES:
+        _, s = least_squares_rate(net, p, q, tol)
+        if np.median((p[cols] * (net.manifold(s)[:, cols] - q[:, cols]) ** 2).sum(1)) <= target:
+            return tol
+    return TOLERANCES[-1]
+
+
+def least_squares_rate(net, p, queries, tol=1e-8):
+    """One scipy least_squares solve per query from the same discrete start, at tolerance ``tol``."""
     cols = np.flatnonzero(p > 0)
     sq = np.sqrt(p[cols])
     lo, hi = net.box
@@ -77,8 +101,7 @@ def least_squares_rate(net, p, queries):
         start = nodes[np.argmin((((Wc - xq) * sq) ** 2).sum(1))]
         start = np.clip(start, lo + 1e-9, hi - 1e-9)
         r = least_squares(lambda s: sq * (net.manifold(s)[cols] - xq), start,
-                          jac=lambda s: sq[:, None] * net.jacobian(s)[cols], bounds=(lo, hi),
-                          xtol=1e-12, ftol=1e-12, gtol=1e-12)
+                          jac=lambda s: sq[:, None] * net.jacobian(s)[cols], bounds=(lo, hi), xtol=tol, ftol=tol, gtol=tol)
         out[i] = r.x
     return len(queries) / (time.perf_counter() - t), out
 
@@ -97,9 +120,11 @@ def main(argv=None):
     for key, case in (("finger_7d", finger_case), ("arm_10d", arm_case)):
         name, net, p, queries, truth = case(args.queries, rng)
         rate, res = psom_rate(net, p, queries)
-        base_rate, s_base = least_squares_rate(net, p, queries[: args.baseline_queries])
+        sample = np.unique(np.linspace(0, len(queries) - 1, min(args.baseline_queries, len(queries))).astype(int))
+        tol = baseline_tolerance(net, p, queries[sample], res.cost[sample])
+        base_rate, s_base = least_squares_rate(net, p, queries[sample], tol)
         cols = np.flatnonzero(p > 0)
-        base_cost = (p[cols] * (net.manifold(s_base)[:, cols] - queries[: args.baseline_queries, cols]) ** 2).sum(1)
+        base_cost = (p[cols] * (net.manifold(s_base)[:, cols] - queries[sample][:, cols]) ** 2).sum(1)
         out[key] = {
             "case": name,
             "queries": len(queries),
@@ -109,7 +134,9 @@ def main(argv=None):
             "psom_median_cost": float(np.median(res.cost)),
             "psom_restarted_fraction": float(np.mean(res.n_trials > 1)),
             "psom_converged_fraction": float(np.mean(res.converged)),
+            "least_squares_tolerance": tol,
             "least_squares_median_cost": float(np.median(base_cost)),
+            "psom_median_cost_of_baseline_sample": float(np.median(res.cost[sample])),
         }
     print(json.dumps(out))
 
