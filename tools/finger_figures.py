@@ -161,7 +161,7 @@ def _commit():
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="docs", help="output folder (default docs)")
+    ap.add_argument("--out", default=DOCS, help="output folder (default: the repository's docs/, wherever it is run from)")
     ap.add_argument("--from-json", default=None, help="reuse a saved `psom finger --compare --json` table")
     ap.add_argument("--max-n", type=int, default=10)
     ap.add_argument("--mlp-iter", type=int, default=5000)
