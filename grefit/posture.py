@@ -116,7 +116,8 @@ RESIDUAL_SIGMA_PX = 3.0
 #: confidence.  On exact pixels of 200 postures drawn under the coupling this
 #: flagged all of the 17 % of tips more than 5 mm off and 19 % of the others
 #: (which had a second fit too, and were right by luck); the unflagged tips
-#: erred 0.38 mm on average, 4.6 mm at most.
+#: erred 0.38 mm on average, 4.6 mm at most (seed 0; seed 1 left one of 171
+#: wrong tips, 6.0 mm off, unflagged).
 MONO_ALT_STARTS = np.linspace(0.0, 1.0, 7)
 MONO_ALT_RESIDUAL_PX = 1.0
 MONO_ALT_SEPARATION_MM = 5.0
