@@ -75,7 +75,7 @@ def _parse(args):
     figure = args.figure
     if figure is not None:
         check_figure(figure, args.force)
-    if mode == "lazy" and schedule == "decay":  # lazy mode has no soft goal to schedule
+    if mode == "lazy" and schedule != "both":  # lazy mode has no soft goal to schedule (both: the default)
         print(f"psom arm: note: lazy mode has no soft goal, --schedule {schedule} does not apply (schedule: none)",
               file=sys.stderr)
     modes = arm.MODES if mode == "all" else (mode,)

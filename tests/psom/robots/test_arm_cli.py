@@ -82,3 +82,11 @@ def test_angle_options_outside_angle_mode_are_noted_not_checked(capsys):
     # the refused value as given, not rounded onto the limit
     assert main(["arm", "--mode", "angle", "--joint", "3", "--angle", "100.0001"]) == 2
     assert "--angle 100.0001 lies outside theta3's range [0, 100] deg" in capsys.readouterr().err
+
+
+def test_lazy_mode_notes_any_schedule_it_ignores(capsys):
+    # --schedule decay was noted, --schedule fixed dropped without a word (a review)
+    assert main(["arm", "--mode", "lazy", "--schedule", "fixed", "--points", "8", "--no-baseline", "--json"]) == 0
+    assert "--schedule fixed does not apply" in capsys.readouterr().err
+    assert main(["arm", "--mode", "lazy", "--points", "8", "--no-baseline", "--json"]) == 0
+    assert "does not apply" not in capsys.readouterr().err
