@@ -420,21 +420,30 @@ class StereoRig:
         node = fs.getNode("image_size")
         if w.empty() != h.empty():
             raise ValueError(f"{path}: missing image size ({'image_width' if w.empty() else 'image_height'})")
+        if w.empty() and node.empty():
+            raise ValueError(f"{path}: missing image size (image_width and image_height)")
+
+        def whole(vals, what):
+            # a string's real() is DBL_MAX and int() cuts 640.5 to 640: neither may pass as a size
+            if len(vals) != 2 or any(v is None or not np.isfinite(v) or v != int(v) for v in vals):
+                raise ValueError(f"{path}: {what} must be two whole numbers of pixels (width, height)")
+            return int(vals[0]), int(vals[1])
+
+        sizes = {}
         if not w.empty():
-            vals, what = [n.real() if n.isInt() or n.isReal() else None for n in (w, h)], "image_width, image_height"
-        elif not node.empty():
-            what = "image_size"
+            sizes["image_width, image_height"] = whole(
+                [n.real() if n.isInt() or n.isReal() else None for n in (w, h)], "image_width, image_height")
+        if not node.empty():
             if node.isSeq():
                 vals = [n.real() if n.isInt() or n.isReal() else None for n in map(node.at, range(node.size()))]
             else:
                 m = node.mat()
                 vals = [] if m is None else m.ravel().tolist()
-        else:
-            raise ValueError(f"{path}: missing image size (image_width and image_height)")
-        # a string's real() is DBL_MAX and int() cuts 640.5 to 640: neither may pass as a size
-        if len(vals) != 2 or any(v is None or not np.isfinite(v) or v != int(v) for v in vals):
-            raise ValueError(f"{path}: {what} must be two whole numbers of pixels (width, height)")
-        return int(vals[0]), int(vals[1])
+            sizes["image_size"] = whole(vals, "image_size")
+        if len(set(sizes.values())) > 1:  # both given: the second was ignored without a word (a review)
+            (a, sa), (b, sb) = sizes.items()
+            raise ValueError(f"{path}: {a} ({sa[0]}x{sa[1]}) and {b} ({sb[0]}x{sb[1]}) disagree")
+        return next(iter(sizes.values()))
 
     def __repr__(self):
         f = self.K1[0, 0]

@@ -174,7 +174,11 @@ def test_project_names_the_points_of_a_wrong_shape():
     ("image_size: [ 640, 480, 3 ]\n", "image_size must be two whole numbers"),
     ('image_width: "640"\nimage_height: 480\n', "image_width, image_height must be two whole numbers"),
     ("image_width: 640.5\nimage_height: 480\n", "image_width, image_height must be two whole numbers"),
-    ("image_width: 640\n", r"missing image size \(image_height\)")])
+    ("image_width: 640\n", r"missing image size \(image_height\)"),
+    # both spellings, disagreeing: image_size was ignored without a word (a review)
+    ("image_width: 640\nimage_height: 480\nimage_size: [ 1280, 720 ]\n",
+     r"image_width, image_height \(640x480\) and image_size \(1280x720\) disagree"),
+    ("image_width: 800\nimage_height: 600\nimage_size: [ 800, 600 ]\n", None)])
 def test_the_image_size_must_be_whole_numbers(tmp_path, size, message):
     # a string's FileNode.real() is DBL_MAX: "[ a, b ]" loaded as a 1.8e308-pixel rig; 640.5 was cut to 640;
     # a non-integer image_width was reported "missing"
