@@ -495,6 +495,11 @@ def run(args):
                 raise
             flush()
             raise UsageError(str(e)) from None
+        except MemoryError as e:  # a --batch too large for the machine: numpy's traceback (a review: --batch 1500)
+            flush()
+            raise UsageError(f"--batch {args.batch}: out of memory ({e}); a smaller --batch needs less "
+                             f"(about 2 MB per frame of the batch; default 32); the frames done so far are kept "
+                             f"in {ckpt.dir}") from None
         except BaseException:
             flush()
             raise

@@ -629,3 +629,14 @@ def test_the_reconstruction_video_marks_nothing_in_a_frame_without_a_hand(clip, 
         b, g, r = (frame[:, :640, k].astype(int) for k in range(3))
         greens.append(int(((g > 170) & (r < 110) & (b < 130)).sum()))
     assert greens[0] == 0 and greens[1] > 20 and greens[2] > 20, greens
+
+
+def test_a_batch_too_large_for_memory_is_one_line(clip, tmp_path, use_labels, capsys, monkeypatch):
+    # numpy's MemoryError from stacking the batch was a 22-line traceback (a review: --batch 1500 under 4.5 GB)
+    def no_room(self, *a, **k):
+        raise MemoryError("Unable to allocate 1.29 GiB for an array with shape (1500, 480, 640, 3)")
+
+    monkeypatch.setattr(pipeline_mod.Pipeline, "process", no_room)
+    rc, cap = run(process_args(clip, tmp_path / "run", "--batch", "8"), capsys)
+    lines = cap.err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "--batch 8: out of memory" in lines[0], cap.err
