@@ -948,6 +948,8 @@ def _validate_margin(margin, m):
         if not np.isfinite(margin) or margin < 0:
             raise ValueError(f"margin must be finite and >= 0, got {margin}")
         return margin
+    if np.asarray(margin).dtype.kind == "b":  # as the scalar margin refuses True
+        raise TypeError("margin must be numbers, got booleans")
     a = real_array(margin, "margin")
     if a.shape != (m,):
         raise ValueError(f"margin must be one number or one per axis, shape ({m},), got shape {a.shape}")

@@ -11,7 +11,8 @@ Two cases, both inverse kinematics on the robot demos' manifolds:
 The baseline solves each query on the very same manifold with
 ``scipy.optimize.least_squares`` (trust region reflective, analytic Jacobian,
 the loosest tolerance of 1e-8, 1e-10, 1e-12 that ends, on a pilot of the
-queries, no less accurate than psom (:func:`baseline_tolerance`); the same box and the
+queries, no less accurate than psom, or the tightest where none does
+(:func:`baseline_tolerance`); the same box and the
 same discrete start node, kept 1e-9 inside the box where psom moves a
 border node a third of a node interval inwards), on ``--baseline-queries``
 of the queries spread evenly over the set, so that every kind of query
@@ -76,15 +77,16 @@ TOLERANCES = (1e-8, 1e-10, 1e-12)
 def baseline_tolerance(net, p, queries, psom_cost, pilot=20):
     """The loosest of :data:`TOLERANCES` at which least_squares ends, on a pilot of the queries, at a median
     cost no higher than psom's on them: the baseline as accurate as psom, and not more (1e-12 drove it on to
-    costs near 1e-27 on the finger, psom's end near 1e-20; 1e-8 left the arm at 1e-15, psom's at 1e-28)."""
+    costs near 1e-27 on the finger, psom's end near 1e-20; 1e-8 left the arm at 1e-15, psom's at 1e-28).
+    Returns ``(tol, reached)``; where none reaches psom's cost (the arm), the tightest and False."""
     cols = np.flatnonzero(p > 0)
     q = queries[:pilot]
     target = float(np.median(psom_cost[:pilot]))
     for tol in TOLERANCES:
         _, s = least_squares_rate(net, p, q, tol)
         if np.median((p[cols] * (net.manifold(s)[:, cols] - q[:, cols]) ** 2).sum(1)) <= target:
-            return tol
-    return TOLERANCES[-1]
+            return tol, True
+    return TOLERANCES[-1], False  # none is as accurate: the tightest (the JSON says so)
 
 
 def least_squares_rate(net, p, queries, tol=1e-8):
@@ -121,7 +123,7 @@ def main(argv=None):
         name, net, p, queries, truth = case(args.queries, rng)
         rate, res = psom_rate(net, p, queries)
         sample = np.unique(np.linspace(0, len(queries) - 1, min(args.baseline_queries, len(queries))).astype(int))
-        tol = baseline_tolerance(net, p, queries[sample], res.cost[sample])
+        tol, reached = baseline_tolerance(net, p, queries[sample], res.cost[sample])
         base_rate, s_base = least_squares_rate(net, p, queries[sample], tol)
         cols = np.flatnonzero(p > 0)
         base_cost = (p[cols] * (net.manifold(s_base)[:, cols] - queries[sample][:, cols]) ** 2).sum(1)
@@ -135,6 +137,7 @@ def main(argv=None):
             "psom_restarted_fraction": float(np.mean(res.n_trials > 1)),
             "psom_converged_fraction": float(np.mean(res.converged)),
             "least_squares_tolerance": tol,
+            "least_squares_as_accurate_as_psom": reached,
             "least_squares_median_cost": float(np.median(base_cost)),
             "psom_median_cost_of_baseline_sample": float(np.median(res.cost[sample])),
         }

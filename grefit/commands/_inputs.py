@@ -201,9 +201,12 @@ def posture_from_mapping(mapping, where, hand=None):
     except ValueError as e:
         raise UsageError(f"{where}: {e}") from None
     # after angles_from_dict: a misspelt joint name gets its nearest name there
-    if not any(k in JOINT_NAMES for k in mapping) and any(
-            isinstance(v, (int, float, list)) and not isinstance(v, bool) for v in mapping.values()):
-        # {"0": 30, ...} or {"angles": [...]}: values under no joint name were read as the flat open hand
+    numbers = [v for v in mapping.values() if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    if not any(k in JOINT_NAMES for k in mapping) and (
+            any(isinstance(k, str) and k.strip().isdigit() for k in mapping) or len(numbers) >= 4
+            or any(isinstance(v, list) and len(v) >= 4 for v in mapping.values())):
+        # {"0": 30, ...} or {"angles": [...]}: angles under no joint name were read as the flat open hand;
+        # an open hand with a label or a frame number ({"name": "open", "frame": 0}) is one
         shown = ", ".join(repr(k) for k in list(mapping)[:3]) + (", ..." if len(mapping) > 3 else "")
         raise UsageError(f"{where}: no joint name among its keys ({shown}); expected names such as "
                          f"{JOINT_NAMES[0]!r} (grefit hand --json lists them)")

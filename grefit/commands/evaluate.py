@@ -115,6 +115,9 @@ def _note_few_measured(s):
     if s["n_visible_tips"] == 0:
         print(f"grefit evaluate: note: no fingertip is visible in {views} in any posture: does the hand lie "
               f"outside the views (check --rig and --palm)?", file=sys.stderr)
+    elif s["n_measured"] == 0:
+        print(f"grefit evaluate: note: none of the {s['n_visible_tips']} visible tips was measured: no fingertip "
+              f"or angle figure (is the rig or palm placement far from the detector's training?)", file=sys.stderr)
     elif s["n_measured"] < FEW_MEASURED * s["n_visible_tips"]:
         print(f"grefit evaluate: note: only {s['n_measured']} of the {s['n_visible_tips']} visible tips were "
               f"measured: the figures describe those few (is the rig or palm placement far from the detector's "

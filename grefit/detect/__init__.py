@@ -9,7 +9,7 @@ Both load their committed weights from ``data/`` (``load(path=None)``) and
 answer ``detect(images)`` with :class:`Detections`.
 """
 
-import importlib
+import importlib as _importlib
 
 __all__ = ["CNNDetector", "LLMDetector", "Detections", "LocalLinearMap"]
 
@@ -20,13 +20,19 @@ _SUBMODULE = {"CNNDetector": ".cnn", "Detections": ".common", "LLMDetector": ".h
               "LocalLinearMap": ".llm"}
 
 
+#: the submodules, reachable as attributes (grefit.detect.cnn) as when the package imported them eagerly
+_SUBMODULES = ("cnn", "common", "data", "evaluate", "gabor", "hierarchy", "llm", "train")
+
+
 def __getattr__(name):
+    if name in _SUBMODULES:
+        return _importlib.import_module(f".{name}", __name__)  # the import binds it in this namespace
     if name not in _SUBMODULE:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_SUBMODULE[name], __name__), name)
+    value = getattr(_importlib.import_module(_SUBMODULE[name], __name__), name)
     globals()[name] = value  # later lookups skip this function
     return value
 
 
 def __dir__():
-    return sorted(set(globals()) | set(__all__))
+    return sorted((set(globals()) | set(__all__) | set(_SUBMODULES)) - {"_importlib"})

@@ -463,3 +463,18 @@ def test_evaluate_notes_few_measured_tips(capsys):
     assert "only 12 of the 553 visible tips were measured" in capsys.readouterr().err
     _note_few_measured({"mode": "mono", "n_visible_tips": 553, "n_measured": 400})
     assert capsys.readouterr().err == ""
+
+
+def test_an_open_hand_with_a_label_and_a_frame_number_is_read(tmp_path, capsys):
+    # the no-joint-name check refused {"name": "open", "frame": 0}, an open hand with its metadata (a review)
+    (tmp_path / "p.json").write_text(json.dumps([{"name": "open", "frame": 0}, {"id": 7, "weight": 1.0}]))
+    rc, cap = run(["evaluate", "--postures", str(tmp_path / "p.json"), "--detector", "oracle", "--quiet"], capsys)
+    assert rc == 0, cap.err
+
+
+def test_evaluate_names_the_case_where_nothing_was_measured(capsys):
+    from grefit.commands.evaluate import _note_few_measured
+
+    _note_few_measured({"mode": "stereo", "n_visible_tips": 20, "n_measured": 0})
+    err = capsys.readouterr().err
+    assert "none of the 20 visible tips was measured" in err and "those few" not in err

@@ -61,6 +61,8 @@ def test_commands_without_a_detector_do_not_load_torch():
             "import grefit.detect\n"
             "assert 'torch' not in sys.modules, 'torch was imported'\n"
             "assert grefit.detect.Detections.__module__ == 'grefit.detect.common'\n"
-            "assert 'torch' not in sys.modules\n")
+            "assert 'torch' not in sys.modules\n"
+            "assert 'cnn' in dir(grefit.detect) and 'importlib' not in dir(grefit.detect)\n"
+            "assert grefit.detect.cnn.RESCALE_TOL > 0  # the submodules stay attributes (a review)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]

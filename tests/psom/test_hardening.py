@@ -495,6 +495,6 @@ def test_a_margin_per_axis(tmp_path):
 
     assert not pickle.loads(pickle.dumps(net)).margin.flags.writeable
     for bad, err in (([0.1], ValueError), ([0.1, -1], ValueError), ([0.1, np.nan], ValueError),
-                     (["a", "b"], TypeError)):
+                     (["a", "b"], TypeError), ([True, False], TypeError)):
         with pytest.raises(err, match="margin"):
             net.margin = bad
