@@ -139,8 +139,12 @@ class PSOM:
     @property
     def box(self):
         """(lo, hi) : the search box in ``S``, each (m,)."""
+        return self._box(self.margin)
+
+    def _box(self, margin):
+        """The node range widened by ``margin`` (a float or (m,)) of each axis' span: (lo, hi), each (m,)."""
         span = self._a_hi - self._a_lo
-        return self._a_lo - self.margin * span, self._a_hi + self.margin * span
+        return self._a_lo - margin * span, self._a_hi + margin * span
 
     # -- evaluation -------------------------------------------------------
 
@@ -251,7 +255,7 @@ class PSOM:
                                    ((tol, "tol"), (ftol, "ftol"), (restart_cost, "restart_cost")))
         margin = self.margin if margin is None else _validate_margin(margin, self.m)
         span = self._a_hi - self._a_lo
-        lo, hi = self._a_lo - margin * span, self._a_hi + margin * span
+        lo, hi = self._box(margin)
 
         # Only the input components (p > 0 somewhere) enter the search: the
         # iteration evaluates the manifold on those columns alone.
