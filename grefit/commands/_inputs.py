@@ -49,6 +49,10 @@ def hand_from_args(args):
 MAX_IMAGE_SIDE = 16384
 
 
+#: below this share of the visible fingertips measured, process and evaluate say so in a note
+FEW_MEASURED = 1 / 3
+
+
 #: the frame rates the commands write: OpenCV's mp4v writer fails to open at 0.001 frames/s and below
 FPS_RANGE = (0.01, 1000.0)
 

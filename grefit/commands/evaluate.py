@@ -100,10 +100,6 @@ def _note_uncoupled(angles, hand, mono, path):
               f"(a tip off the coupling is refused, and its digit falls back to the rest posture)", file=sys.stderr)
 
 
-#: below this share of the visible tips measured, evaluate says so (as process does)
-FEW_MEASURED = 1 / 3
-
-
 def _note_few_measured(s):
     """A note on stderr where no tip was visible, or few of the visible ones were measured.
 
@@ -111,6 +107,8 @@ def _note_few_measured(s):
     turned 60 deg, beyond the detector's training, read 1.15 mm from 12 of
     553 visible tips without a word).
     """
+    from ._inputs import FEW_MEASURED
+
     views = "the left view" if s["mode"] == "mono" else "both views"
     if s["n_visible_tips"] == 0:
         print(f"grefit evaluate: note: no fingertip is visible in {views} in any posture: does the hand lie "

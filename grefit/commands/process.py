@@ -583,10 +583,6 @@ def _note_nothing_measured(args, rows):
           f"(the palm placement) fit this video?", file=sys.stderr)
 
 
-#: below this fraction of the fingertips of the frames with a hand measured, process says so
-FEW_MEASURED = 1 / 3
-
-
 def _note_few_measured(args, rows):
     """A note on stderr where no frame shows a hand, or few of the fingertips in the frames with one were measured.
 
@@ -597,6 +593,8 @@ def _note_few_measured(args, rows):
     fingers' reach and the posture PSOMs refuse most of them (a clip of
     mostly closed fists hides many tips, too).
     """
+    from ._inputs import FEW_MEASURED
+
     seen = rows["hand"]
     if not seen.any():
         print(f"note: the detector saw no hand in any of the {len(seen)} frame(s): every row is flagged "
